@@ -84,7 +84,13 @@ class BatchedEnv:
   episode_length = property(lambda self: self.env.episode_length)
 
   def reset(self, key: jax.Array) -> State:
-    state = jax.vmap(self.env.reset)(jax.random.split(key, self.num_envs))
+    return self.reset_each(jax.random.split(key, self.num_envs))
+
+  def reset_each(self, keys: jax.Array) -> State:
+    """First states of `num_envs` episodes, env i from `keys[i]` ([num_envs] keys)."""
+    if keys.shape[0] != self.num_envs:
+      raise ValueError(f"reset_each needs {self.num_envs} keys, got {keys.shape[0]}")
+    state = jax.vmap(self.env.reset)(keys)
     info = dict(state.info, final_obs=state.obs)
     return state.replace(info=info)
 

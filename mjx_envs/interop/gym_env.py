@@ -1,0 +1,152 @@
+"""Our tasks as Gymnasium environments: one `Env`, and a `VectorEnv` stepped as one batch.
+
+    env = GymEnv("grasp_extraction", backend="native")           # gymnasium.Env
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+    venv = GymVectorEnv("reach_random_cube", num_envs=64, backend="native")  # gymnasium VectorEnv
+
+Both hold the task's state on the JAX device and step it with one jitted call (`Env.step`, or
+`BatchedEnv.step` for all `num_envs` at once: no Python loop over environments). Observations are
+float32 arrays, actions float32 in [-1, 1]^action_size (the task clips them).
+
+Episode ends follow Gymnasium: `terminated` is success, failure or unstable physics; `truncated` is
+the task's time limit. `GymEnv` stops there (call `reset`); `GymVectorEnv` resets finished
+environments in the same step (`autoreset_mode` SAME_STEP, as `BatchedEnv`: fresh random initial
+states, never a cached one): the returned observation is the new episode's first, and
+`infos["final_obs"]` [num_envs, D] (valid where `infos["_final_obs"]`) holds the finished episode's
+last one. Every step's `info` carries the task's metrics (reward terms, `success`, flags) as floats,
+and `is_success` (the name Stable-Baselines3 reads) equal to `success`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+import mjx_envs
+
+
+def _spaces(env: mjx_envs.Env) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]:
+  observation = gymnasium.spaces.Box(-np.inf, np.inf, (env.observation_size,), np.float32)
+  action = gymnasium.spaces.Box(-1.0, 1.0, (env.action_size,), np.float32)
+  return observation, action
+
+
+def _make(task: str | mjx_envs.Env, options: dict[str, Any]) -> mjx_envs.Env:
+  if isinstance(task, str):
+    return mjx_envs.make(task, **options)
+  if options:
+    raise ValueError("task options are given to mjx_envs.make: pass a task name, not an Env, with them")
+  return task
+
+
+def _seed_key(seed: int | None) -> jax.Array:
+  if seed is None:
+    seed = int(np.random.SeedSequence().generate_state(1)[0])
+  return jax.random.PRNGKey(seed)
+
+
+class GymEnv(gymnasium.Env):
+  """One task as a `gymnasium.Env` (no auto-reset: `reset` after `terminated` or `truncated`).
+
+  Args:
+    task: a registered task name (built with `mjx_envs.make(task, **options)`) or an `Env`.
+    **options: task config overrides, e.g. `backend="native"`, `episode_length=30`.
+  """
+
+  metadata = {"render_modes": []}
+
+  def __init__(self, task: str | mjx_envs.Env, **options):
+    self.task = _make(task, options)
+    self.observation_space, self.action_space = _spaces(self.task)
+    self._reset = jax.jit(self.task.reset)
+    self._step = jax.jit(self.task.step)
+    self._key = None
+    self._state = None
+
+  def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    """Starts a fresh episode; `seed` restarts the key stream (None: continue it, or draw one)."""
+    super().reset(seed=seed)
+    if seed is not None or self._key is None:
+      self._key = _seed_key(seed)
+    self._key, key = jax.random.split(self._key)
+    self._state = self._reset(key)
+    return np.asarray(self._state.obs, np.float32), {}
+
+  def step(self, action):
+    if self._state is None:
+      raise RuntimeError("call reset() before step()")
+    action = jnp.asarray(np.asarray(action, np.float32).reshape(self.action_space.shape))
+    self._state = s = self._step(self._state, action)
+    obs, reward, done, truncated, metrics = jax.device_get(
+        (s.obs, s.reward, s.done, s.truncated, s.metrics))
+    info = {k: float(v) for k, v in metrics.items()}
+    info["is_success"] = bool(metrics["success"] > 0)
+    terminated = bool(done > 0 and truncated == 0)
+    return np.asarray(obs, np.float32), float(reward), terminated, bool(truncated > 0), info
+
+  @property
+  def state(self) -> mjx_envs.State:
+    """The task's current `State` (on the JAX device), e.g. for a scripted policy or rendering."""
+    return self._state
+
+
+class GymVectorEnv(gymnasium.vector.VectorEnv):
+  """`num_envs` copies of a task as one `gymnasium.vector.VectorEnv` over `mjx_envs.BatchedEnv`.
+
+  Args:
+    task: a registered task name or an `Env`.
+    num_envs: environments stepped side by side in one jitted call.
+    **options: task config overrides (as `GymEnv`).
+  """
+
+  metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+  def __init__(self, task: str | mjx_envs.Env, num_envs: int, **options):
+    self.task = _make(task, options)
+    self.batched = mjx_envs.BatchedEnv(self.task, num_envs)
+    self.num_envs = self.batched.num_envs
+    self.single_observation_space, self.single_action_space = _spaces(self.task)
+    self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
+    self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
+    self._reset = jax.jit(self.batched.reset)
+    self._step = jax.jit(self.batched.step)
+    self._key = None
+    self._state = None
+
+  def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    """Fresh episodes in every environment (`seed` as `GymEnv.reset`; a list takes its first)."""
+    if isinstance(seed, (list, tuple)):
+      seed = seed[0]
+    if seed is not None or self._key is None:
+      self._key = _seed_key(seed)
+    self._key, key = jax.random.split(self._key)
+    self._state = self._reset(key)
+    return np.asarray(self._state.obs, np.float32), {}
+
+  def step(self, actions):
+    if self._state is None:
+      raise RuntimeError("call reset() before step()")
+    actions = jnp.asarray(np.asarray(actions, np.float32).reshape(self.action_space.shape))
+    self._state = self._step(self._state, actions)
+    s = self._state
+    obs, reward, done, truncated, final_obs, metrics = jax.device_get(
+        (s.obs, s.reward, s.done, s.truncated, s.info["final_obs"], s.metrics))
+    done, truncated = done > 0, truncated > 0
+    infos = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
+    infos["is_success"] = metrics["success"] > 0
+    infos.update({f"_{k}": np.ones(self.num_envs, bool) for k in list(infos)})
+    infos["final_obs"], infos["_final_obs"] = np.asarray(final_obs, np.float32), done
+    return (np.asarray(obs, np.float32), np.asarray(reward, np.float64), done & ~truncated,
+            truncated, infos)
+
+  @property
+  def state(self) -> mjx_envs.State:
+    """The batched `State` (leaves [num_envs, ...]) on the JAX device."""
+    return self._state

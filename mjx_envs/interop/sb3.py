@@ -1,0 +1,93 @@
+"""Our tasks as a Stable-Baselines3 `VecEnv`, for SB3's PPO on the thesis's original setup.
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+    venv = VecMonitor(SB3VecEnv("reach_random_cube", num_envs=64, backend="native"))
+    PPO("MlpPolicy", venv, n_steps=300).learn(1_000_000)   # SB3's MlpPolicy: 2 x 64 tanh, as the thesis
+
+SB3 has its own vector API (same-step auto-reset, one `info` dict per env), not Gymnasium's
+`VectorEnv`; this adapter translates `gym_env.GymVectorEnv` (all envs in one jitted call) into it:
+`dones` = terminated | truncated, and for a finished env its `info` holds `terminal_observation`
+(what SB3 bootstraps from) and `TimeLimit.truncated` (true for a time-limit end, so SB3 bootstraps
+there and only there), beside the task's metrics and `is_success` (SB3 logs `rollout/success_rate`
+from it). Needs the `[sb3]` extra.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+import mjx_envs
+from mjx_envs.interop.gym_env import GymVectorEnv
+
+
+class SB3VecEnv(VecEnv):
+  """`num_envs` copies of a task as an SB3 `VecEnv` (see the module docstring).
+
+  Args:
+    task: a registered task name or an `Env` (or a ready `GymVectorEnv`, with no other argument).
+    num_envs: environments stepped side by side.
+    **options: task config overrides, e.g. `backend="native"`.
+  """
+
+  def __init__(self, task: str | mjx_envs.Env | GymVectorEnv, num_envs: int | None = None,
+               **options):
+    if isinstance(task, GymVectorEnv):
+      if num_envs is not None or options:
+        raise ValueError("a GymVectorEnv comes with its num_envs and options")
+      self.venv = task
+    else:
+      if num_envs is None:
+        raise ValueError("num_envs is required")
+      self.venv = GymVectorEnv(task, num_envs, **options)
+    self.render_mode = None
+    super().__init__(self.venv.num_envs, self.venv.single_observation_space,
+                     self.venv.single_action_space)
+    self._actions = None
+
+  def reset(self) -> np.ndarray:
+    """Fresh episodes everywhere; the seed of `seed(s)` (that of env 0) applies to this reset."""
+    obs, _ = self.venv.reset(seed=self._seeds[0])
+    self._reset_seeds()
+    return obs
+
+  def step_async(self, actions: np.ndarray) -> None:
+    self._actions = actions
+
+  def step_wait(self):
+    obs, reward, terminated, truncated, infos = self.venv.step(self._actions)
+    done = terminated | truncated
+    metrics = {k: v for k, v in infos.items() if not k.startswith("_") and k != "final_obs"}
+    env_infos: list[dict[str, Any]] = []
+    for i in range(self.num_envs):
+      info = {k: v[i].item() for k, v in metrics.items()}
+      if done[i]:
+        info["terminal_observation"] = infos["final_obs"][i]
+        info["TimeLimit.truncated"] = bool(truncated[i])
+      env_infos.append(info)
+    return obs, reward.astype(np.float32), done, env_infos
+
+  def close(self) -> None:
+    pass
+
+  def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+    value = getattr(self, attr_name) if attr_name == "render_mode" else getattr(self.venv.task, attr_name)
+    return [value for _ in self._indices(indices)]
+
+  def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+    raise AttributeError("the environments share one task object; its attributes are read-only here")
+
+  def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+    method = getattr(self.venv.task, method_name)
+    return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+  def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+    return [False for _ in self._indices(indices)]
+
+  def _indices(self, indices) -> list[int]:
+    if indices is None:
+      return list(range(self.num_envs))
+    return [indices] if isinstance(indices, int) else list(indices)
