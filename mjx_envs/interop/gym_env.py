@@ -77,7 +77,7 @@ class GymEnv(gymnasium.Env):
       self._key = _seed_key(seed)
     self._key, key = jax.random.split(self._key)
     self._state = self._reset(key)
-    return np.asarray(self._state.obs, np.float32), {}
+    return np.array(self._state.obs, np.float32), {}
 
   def step(self, action):
     if self._state is None:
@@ -89,7 +89,7 @@ class GymEnv(gymnasium.Env):
     info = {k: float(v) for k, v in metrics.items()}
     info["is_success"] = bool(metrics["success"] > 0)
     terminated = bool(done > 0 and truncated == 0)
-    return np.asarray(obs, np.float32), float(reward), terminated, bool(truncated > 0), info
+    return np.array(obs, np.float32), float(reward), terminated, bool(truncated > 0), info
 
   @property
   def state(self) -> mjx_envs.State:
@@ -128,7 +128,7 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
       self._key = _seed_key(seed)
     self._key, key = jax.random.split(self._key)
     self._state = self._reset(key)
-    return np.asarray(self._state.obs, np.float32), {}
+    return np.array(self._state.obs, np.float32), {}
 
   def step(self, actions):
     if self._state is None:
@@ -142,8 +142,8 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
     infos = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
     infos["is_success"] = metrics["success"] > 0
     infos.update({f"_{k}": np.ones(self.num_envs, bool) for k in list(infos)})
-    infos["final_obs"], infos["_final_obs"] = np.asarray(final_obs, np.float32), done
-    return (np.asarray(obs, np.float32), np.asarray(reward, np.float64), done & ~truncated,
+    infos["final_obs"], infos["_final_obs"] = np.array(final_obs, np.float32), done
+    return (np.array(obs, np.float32), np.array(reward, np.float64), done & ~truncated,
             truncated, infos)
 
   @property

@@ -1,0 +1,15 @@
+"""A NumPy model of `ppo.toy_envs.PointReach`, the independent reference of the adapter tests."""
+
+import numpy as np
+
+from ppo.toy_envs import PointReachConfig
+
+
+def point_reach_step(obs, action, config=PointReachConfig()):
+  """obs [..., 4] = (pos, target - pos), action [..., 2] -> (next obs, reward, success)."""
+  pos, target = obs[..., :2], obs[..., :2] + obs[..., 2:]
+  new = np.clip(pos + config.max_speed * np.clip(action, -1, 1), -config.arena, config.arena)
+  before, after = np.linalg.norm(target - pos, axis=-1), np.linalg.norm(target - new, axis=-1)
+  success = after < config.success_radius
+  reward = config.progress_scale * (before - after) + config.success_bonus * success
+  return np.concatenate([new, target - new], -1), reward, success
