@@ -1,0 +1,131 @@
+"""Brax interop both ways: our PPO on an env that ships with Brax (`fast`, against its closed-form
+optimum), and Brax's PPO trainer on our task (`point_reach`, against the NumPy model)."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax import envs as brax_envs
+
+import ppo
+from mjx_envs.interop.brax_env import (BraxEnv, FromBrax, brax_trainer_compat,
+                                       require_brax_trainer, wrap_for_training)
+from point_reach_reference import point_reach_step
+
+FAST_LENGTH = 20
+
+
+def fast_return(accelerate: np.ndarray) -> float:
+  """Brax's `fast` by hand: velocity += dt where the action is > 0, position += dt * velocity,
+  reward = position; the return of one episode of [T] booleans."""
+  dt, vel, pos, total = 0.02, 0.0, 0.0, 0.0
+  for a in accelerate:
+    vel += dt * a
+    pos += dt * vel
+    total += pos
+  return total
+
+
+def test_from_brax_steps_brax_env_with_a_time_limit():
+  env = FromBrax(brax_envs.get_environment("fast"), episode_length=FAST_LENGTH)
+  assert (env.observation_size, env.action_size) == (2, 1)
+  rng = np.random.default_rng()
+  actions = rng.uniform(-1, 1, (FAST_LENGTH, 1)).astype(np.float32)
+  state = env.reset(jax.random.PRNGKey(int(rng.integers(2**31))))
+  step = jax.jit(env.step)
+  total = 0.0
+  for t, action in enumerate(actions):
+    state = step(state, jnp.asarray(action))
+    total += float(state.reward)
+    assert float(state.done) == float(state.truncated) == float(t == FAST_LENGTH - 1)
+    assert float(state.metrics["success"]) == 0.0  # `fast` has no success metric
+  np.testing.assert_allclose(total, fast_return(actions[:, 0] > 0), rtol=1e-4)
+  with pytest.raises(ValueError, match="no metric"):
+    FromBrax(brax_envs.get_environment("fast"), FAST_LENGTH, success_metric="solved")
+
+
+def test_our_ppo_trains_brax_fast_to_its_optimum():
+  env = FromBrax(brax_envs.get_environment("fast"), episode_length=FAST_LENGTH)
+  trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, n_steps=FAST_LENGTH, num_minibatches=4),
+                           total_steps=16 * FAST_LENGTH * 20)
+  seed = int(np.random.default_rng().integers(2**31))
+  _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(seed), ppo.HParams())
+  returns = np.asarray(metrics["charts/episode_return"])
+  best, coin = fast_return(np.ones(FAST_LENGTH)), fast_return(np.ones(FAST_LENGTH)) / 2
+  assert returns[0] < 0.8 * best  # the first policy accelerates about half the time (~coin)
+  assert returns[-1] > 0.9 * best, (returns, best, coin)  # always accelerating: 0.616
+
+
+def test_wrap_for_training_fresh_resets_and_episode_info_match_the_reference():
+  """The batched env Brax's trainer gets: done at termination or the time limit, `truncation`
+  only at the latter, `steps` and episode sums restarting, fresh random episodes after a reset."""
+  length, num_envs = 4, 5
+  env = BraxEnv("point_reach", episode_length=length)
+  with brax_trainer_compat():
+    batched = wrap_for_training(env, episode_length=length)
+  rng = np.random.default_rng()
+  keys = jax.random.split(jax.random.PRNGKey(int(rng.integers(2**31))), num_envs)
+  state = jax.jit(batched.reset)(keys)
+  step = jax.jit(batched.step)
+  obs, steps, sums, ends = np.asarray(state.obs), np.zeros(num_envs), np.zeros(num_envs), 0
+  for _ in range(3 * length):
+    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 1.0, (num_envs, 2)), -1, 1)
+    want_obs, want_reward, success = point_reach_step(obs, action)
+    state = step(state, jnp.asarray(action, jnp.float32))
+    steps, sums = steps + 1, sums + want_reward
+    time_limit = ~success & (steps == length)
+    done = success | time_limit
+    np.testing.assert_array_equal(np.asarray(state.done), done)
+    np.testing.assert_array_equal(np.asarray(state.info["truncation"]), time_limit)
+    np.testing.assert_array_equal(np.asarray(state.info["steps"]), steps)
+    np.testing.assert_allclose(state.info["episode_metrics"]["sum_reward"], sums, atol=1e-4)
+    np.testing.assert_allclose(state.info["episode_metrics"]["success"], success, atol=0)
+    obs = np.asarray(state.obs)
+    np.testing.assert_allclose(obs[~done], want_obs[~done], atol=1e-5)
+    for i in np.flatnonzero(done):
+      assert not np.allclose(obs[i], want_obs[i], atol=1e-3)  # a fresh episode, not a cached one
+    steps[done], sums[done], ends = 0, 0, ends + done.sum()
+  assert ends >= num_envs
+
+
+def test_wrap_for_training_says_what_it_needs(monkeypatch):
+  env = BraxEnv("point_reach", episode_length=4)
+  monkeypatch.delattr(jax, "device_put_replicated", raising=False)
+  with pytest.raises(RuntimeError, match="brax_trainer_compat"):
+    wrap_for_training(env, episode_length=4)
+  with brax_trainer_compat():
+    require_brax_trainer()
+    with pytest.raises(ValueError, match="episode_length=5"):
+      wrap_for_training(env, episode_length=5)
+    with pytest.raises(ValueError, match="action_repeat"):
+      wrap_for_training(env, episode_length=4, action_repeat=2)
+    with pytest.raises(ValueError, match="BraxEnv"):
+      wrap_for_training(brax_envs.get_environment("fast"), episode_length=4)
+  assert not hasattr(jax, "device_put_replicated")  # the block leaves JAX as it found it
+
+
+def test_brax_ppo_trains_our_task():
+  """`brax.training.agents.ppo.train` on our point_reach, a tiny budget: the deterministic policy's
+  evaluation return rises from the untrained one's."""
+  from brax.training.agents.ppo import networks as brax_networks
+  from brax.training.agents.ppo import train as brax_ppo
+
+  env = BraxEnv("point_reach", episode_length=20)
+  evals = []
+  with brax_trainer_compat():
+    brax_ppo.train(
+        environment=env, wrap_env_fn=wrap_for_training, episode_length=env.episode_length,
+        num_timesteps=1000, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=10,
+        num_updates_per_batch=2, learning_rate=3e-3, num_evals=2, num_eval_envs=16,
+        deterministic_eval=True, seed=int(np.random.default_rng().integers(2**16)),
+        network_factory=functools.partial(brax_networks.make_ppo_networks,
+                                          policy_hidden_layer_sizes=(32, 32),
+                                          value_hidden_layer_sizes=(32, 32)),
+        progress_fn=lambda step, metrics: evals.append(
+            (step, float(metrics["eval/episode_reward"]), float(metrics["eval/episode_success"]))),
+    )
+  (_, before, _), (steps, after, _) = evals
+  assert steps >= 1000
+  assert after > before + 2.0, evals
