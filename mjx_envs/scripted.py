@@ -7,6 +7,8 @@ task's success criterion can fire, and by the video script.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import mujoco
 import numpy as np
 
@@ -172,3 +174,41 @@ def cube_yaw(quat: np.ndarray) -> float:
   """Yaw [rad] of a cube's (w, x, y, z) orientation about the vertical (cube resting on a face)."""
   w, x, y, z = np.asarray(quat, float)
   return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def task_policy(env) -> Callable[..., np.ndarray]:
+  """A scripted policy for one episode of `env` (make a new one per episode): state -> [8] action.
+
+  Grasp extraction and extraction with improved grasping: `GraspAndExtract` out of the zone
+  (the hand turned by 90 degrees where the one grasp-area pair is on the cube's +-x faces); slide
+  cube to target: `SlideToTarget`. Reads the unbatched `State`'s qpos and cube 0's pose.
+
+  Raises:
+    ValueError: for a task with no script here.
+  """
+  from mjx_envs.tasks import extraction, slide  # pylint: disable=import-outside-toplevel
+
+  script = None
+
+  def cube(state):
+    quat = np.asarray(env.cube_quat(state.data, 0))
+    return np.asarray(state.data.qpos), np.asarray(env.cube_pos(state.data, 0)), cube_yaw(quat)
+
+  if isinstance(env, extraction.ExtractionTask):
+    axes = getattr(env.config, "grasp_area_axes", None)
+    yaw_offset = np.pi / 2 if axes == (0,) else 0.0
+
+    def act(state):
+      nonlocal script
+      if script is None:
+        center = np.asarray(state.info["zone_center"])
+        script = GraspAndExtract(env.model, center, env.config.zone_radius, yaw_offset=yaw_offset)
+      return script(*cube(state))
+
+    return act
+  if isinstance(env, slide.SlideCubeToTarget):
+    pusher = SlideToTarget(env.model, target=np.asarray(env.config.target_center))
+    return lambda state: pusher(*cube(state)[:2])
+  raise ValueError(
+      f"no scripted policy for {type(env).__name__}: scripts exist for grasp_extraction, "
+      "extraction_grasp_areas_1pair/2pairs and slide_cube_to_target")
