@@ -6,6 +6,7 @@
     config.json          the sweep's settings, the derived schedule and the grid
     checkpoint.npz       the whole gridded train state + metrics so far (what `resume` continues from)
     metrics.npz          per metric [C, S, U] arrays, with the grid's axes (ent_coef [C], seed [S], ...)
+    tensorboard/         TensorBoard event files, one run per configuration x seed (`ppo.event_log`)
 and at the end:
     summary.json         one entry per run: ent_coef, clip_range, learning_rate, seed, final_success_rate,
                          final_return
@@ -33,7 +34,7 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, plots
+from ppo import checkpoint, event_log, plots
 from ppo.evaluate import evaluate_grid
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_hparams
 from ppo.train import Trainer, make_train
@@ -42,6 +43,7 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
+_NOT_RUN_SETTINGS = ("resume", "tensorboard")  # what a resume may change: not part of config.json
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +73,8 @@ class SweepConfig:
   adds `eval_success_rate` / `eval_return` to summary.json."""
   resume: bool = False
   """Continue the run in `out` from its last checkpoint (starts afresh where there is none)."""
+  tensorboard: bool = True
+  """Also write TensorBoard event files of every run to `out`/tensorboard after every chunk."""
   task_options: str = "{}"
   """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
@@ -199,21 +203,30 @@ def run_sweep(
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
   shape = (len(grid.configs), len(grid.seeds))
-  with _Progress(progress, trainer.total_steps * math.prod(shape), chunks_done * run_steps * math.prod(shape)) as bar:
-    for chunk in range(chunks_done, trainer.num_chunks):
-      tic = time.perf_counter()
-      state, metrics = compiled(state, grid.hparams)
-      metrics = jax.device_get(metrics)
-      seconds = time.perf_counter() - tic
-      run_seconds += seconds
-      metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
-      history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
-      checkpoint.save_checkpoint(out / "checkpoint.npz", state, history, chunk + 1)
-      checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
-      bar.advance(run_steps * math.prod(shape), seconds, metrics)
-      if on_chunk is not None:
-        on_chunk(chunk + 1)
-
+  events = None
+  if cfg.tensorboard:
+    purge = chunks_done * run_steps + 1 if resuming else None
+    events = event_log.SweepEventLog(out, grid.labels, grid.seeds, chunks_done, purge_step=purge)
+  try:
+    with _Progress(progress, trainer.total_steps * math.prod(shape), chunks_done * run_steps * math.prod(shape)) as bar:
+      for chunk in range(chunks_done, trainer.num_chunks):
+        tic = time.perf_counter()
+        state, metrics = compiled(state, grid.hparams)
+        metrics = jax.device_get(metrics)
+        seconds = time.perf_counter() - tic
+        run_seconds += seconds
+        metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
+        history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
+        checkpoint.save_checkpoint(out / "checkpoint.npz", state, history, chunk + 1)
+        checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
+        if events is not None:
+          events.write(metrics)
+        bar.advance(run_steps * math.prod(shape), seconds, metrics)
+        if on_chunk is not None:
+          on_chunk(chunk + 1)
+  finally:
+    if events is not None:
+      events.close()
   summary = summarize(history, grid)
   if cfg.eval_episodes > 0:
     tic = time.perf_counter()
@@ -269,7 +282,7 @@ def _json_float(x) -> float | None:
 
 
 def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict) -> dict[str, Any]:
-  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
+  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _NOT_RUN_SETTINGS}
   sweep["out"] = str(cfg.out)
   return {
       "sweep": json.loads(json.dumps(sweep)),  # tuples -> lists, as they read back

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 import ppo
+from event_reader import read_scalars
+from ppo import event_log
 
 CFG = ppo.SweepConfig(
     task="point_reach",
@@ -56,6 +58,30 @@ def test_outputs(straight):
     assert 0.0 <= entry["eval_success_rate"] <= 1.0 and entry["eval_episodes"] == 64
 
 
+def assert_events_match_metrics(out):
+  """Every run's TensorBoard scalars are the metrics.npz values at `charts/env_steps`."""
+  with np.load(out / "metrics.npz") as m:
+    metrics = {k: m[k] for k in m.files}
+  for c, label in enumerate(metrics["label"]):
+    for s, seed in enumerate(metrics["seed"]):
+      scalars = read_scalars(event_log.run_dir(out, str(label), int(seed)))
+      assert {"charts/success_rate", "charts/episode_return", "losses/approx_kl",
+              "losses/explained_variance", "charts/sps"} <= set(scalars)
+      steps = metrics["charts/env_steps"][c, s]
+      for tag, logged in scalars.items():
+        want = metrics[tag][c, s]
+        finite = np.isfinite(want)
+        assert sorted(logged) == sorted(steps[finite].tolist()), tag
+        np.testing.assert_allclose([logged[int(t)] for t in steps[finite]], want[finite], rtol=1e-6,
+                                   err_msg=tag)
+
+
+def test_tensorboard_events_match_metrics(straight):
+  out, _ = straight
+  assert_events_match_metrics(out)
+  assert len(list((out / "tensorboard").iterdir())) == 2  # one directory per configuration
+
+
 def test_best_policy_evaluates(straight):
   out, result = straight
   policy = ppo.load_policy(out / "best_policy.msgpack")
@@ -98,3 +124,4 @@ def test_killed_run_resumes_to_the_same_result(straight, tmp_path):
     for key in uninterrupted.files:
       if key.startswith("state/"):
         np.testing.assert_allclose(resumed[key], uninterrupted[key], atol=1e-6, rtol=0, err_msg=key)
+  assert_events_match_metrics(tmp_path)  # the event files of both sessions, purged as TensorBoard does
