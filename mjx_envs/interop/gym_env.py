@@ -150,3 +150,23 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
   def state(self) -> mjx_envs.State:
     """The batched `State` (leaves [num_envs, ...]) on the JAX device."""
     return self._state
+
+
+def first_episode_success(venv: GymVectorEnv, act, seed: int = 12345) -> dict[str, float]:
+  """Success rate and mean return of `act` (obs [N, D] -> actions [N, A]) over the first episode
+  of each of the `num_envs` environments from `reset(seed=seed)` (fresh initial states).
+
+  `success` is the `is_success` of an episode's last step, as `ppo.evaluate` counts it.
+  """
+  obs, _ = venv.reset(seed=seed)
+  running = np.ones(venv.num_envs, bool)
+  success = np.zeros(venv.num_envs, bool)
+  episode_return = np.zeros(venv.num_envs)
+  while running.any():
+    obs, reward, terminated, truncated, infos = venv.step(act(obs))
+    episode_return += running * reward
+    ended = running & (terminated | truncated)
+    success[ended] = infos["is_success"][ended]
+    running &= ~ended
+  return {"success_rate": float(success.mean()), "mean_return": float(episode_return.mean()),
+          "episodes": venv.num_envs}
