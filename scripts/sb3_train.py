@@ -6,7 +6,7 @@ env code. Needs the `[sb3]` extra.
         --n-steps 60 --num-minibatches 4 --task-options '{"backend": "native"}' --out runs/sb3_reach
 
 `--num-envs`, `--n-steps`, `--n-epochs`, `--num-minibatches`, `--ent-coef`, ... mean what they mean
-for scripts/sweep.py (`mjx_envs.interop.sb3.ppo_kwargs` maps them onto SB3's arguments; the thesis
+for scripts/sweep.py (`ppo.sb3.ppo_kwargs` maps them onto SB3's arguments; the thesis
 used one env and n_steps = 5 episodes). Writes `<out>/model.zip` (and `vecnormalize.pkl` with the
 observation statistics) and prints one JSON line: env steps, wall-clock, env steps/s, and the
 deterministic policy's success rate on `--eval-envs` fresh episodes.
@@ -36,7 +36,9 @@ class SB3Config:
   """JSON object of task config overrides."""
   total_steps: int = 153_600
   """Env steps (SB3 rounds up to whole rollouts, as our PPO)."""
-  ppo: Annotated[ppo.PPOConfig, tyro.conf.OmitArgPrefixes] = ppo.PPOConfig(num_envs=1)
+  # The thesis: one env, n_steps = 5 episodes, SB3's batch_size 64 (here 5 minibatches of 60 for a
+  # 300-step rollout: our configs need minibatches that divide the rollout).
+  ppo: Annotated[ppo.PPOConfig, tyro.conf.OmitArgPrefixes] = ppo.PPOConfig(num_envs=1, num_minibatches=5)
   ent_coef: float = 0.0
   """Entropy coefficient (thesis: 0 or 0.01)."""
   clip_range: float = 0.2
@@ -56,7 +58,8 @@ def main(cfg: SB3Config) -> None:
   import numpy as np  # pylint: disable=import-outside-toplevel
   from stable_baselines3 import PPO  # pylint: disable=import-outside-toplevel
 
-  from mjx_envs.interop import gym_env, sb3  # pylint: disable=import-outside-toplevel
+  from mjx_envs.interop import gym_env  # pylint: disable=import-outside-toplevel
+  from ppo import sb3  # pylint: disable=import-outside-toplevel
 
   options = json.loads(cfg.task_options)
   episode_length = mjx_envs.make(cfg.task, **options).episode_length

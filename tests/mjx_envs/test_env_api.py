@@ -82,3 +82,15 @@ def test_auto_reset_draws_a_fresh_random_cube(short_rollout):
   # The observation before the reset is kept for bootstrapping.
   t, e = np.argwhere(done > 0)[0]
   assert not np.allclose(np.asarray(final_obs)[t, e], obs[t, e])
+
+
+def test_reset_each_starts_env_i_from_key_i():
+  env = mjx_envs.make("reach_random_cube", backend="native")
+  batched = mjx_envs.BatchedEnv(env, 3)
+  keys = jax.random.split(jax.random.key(int(np.random.default_rng().integers(2**31))), 3)
+  state = jax.jit(batched.reset_each)(keys)
+  for i in range(3):  # the reference: each env's own reset from its key
+    np.testing.assert_array_equal(state.obs[i], jax.jit(env.reset)(keys[i]).obs)
+  np.testing.assert_array_equal(state.info["final_obs"], state.obs)
+  with pytest.raises(ValueError, match="3 keys"):
+    batched.reset_each(keys[:2])

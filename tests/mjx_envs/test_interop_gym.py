@@ -1,10 +1,9 @@
 """The Gymnasium adapters against Gymnasium's own API checker and a NumPy model of `point_reach`
 (an independent reference for every step: dynamics, reward, terminated/truncated, auto-reset)."""
 
+import gymnasium  # in the [test] extra, so that CI exercises the adapter
 import numpy as np
 import pytest
-
-import gymnasium  # in the [test] extra, so that CI exercises the adapter
 
 import ppo  # noqa: F401  (registers point_reach)
 from mjx_envs.interop.gym_env import GymEnv, GymVectorEnv

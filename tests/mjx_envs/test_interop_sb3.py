@@ -58,3 +58,24 @@ def test_sb3_ppo_learns_point_reach_on_a_tiny_budget():
   after, _ = evaluate_policy(model, venv, n_eval_episodes=32, deterministic=True)
   # The return is 10 x the distance closed (+1 on success); the arena's distances are ~1.
   assert after > before + 3.0, (before, after)
+
+
+def test_ppo_kwargs_build_sb3s_ppo_with_our_settings():
+  import jax
+  from stable_baselines3 import PPO
+
+  from ppo import sb3
+
+  config = ppo.PPOConfig(num_envs=6, n_steps=10, n_epochs=3, num_minibatches=5, hidden_sizes=(32, 16))
+  hparams = ppo.HParams(ent_coef=0.01, clip_range=0.1, log_std_init=-0.5, learning_rate=1e-3)
+  venv = sb3.make_vec_env("point_reach", config, episode_length=10)
+  model = PPO("MlpPolicy", venv, **sb3.ppo_kwargs(config, hparams, episode_length=10))
+  assert (model.n_steps, model.batch_size, model.n_epochs) == (10, 12, 3)  # 6 * 10 / 5
+  assert model.ent_coef == 0.01 and model.clip_range(1.0) == 0.1 and model.clip_range_vf is None
+  ours = ppo.make_networks(2, config.hidden_sizes).init(jax.random.PRNGKey(0), 4, -0.5)
+  ours_sizes = sorted(x.size for x in jax.tree.leaves(ours))
+  theirs = {k: v.detach().numpy() for k, v in model.policy.state_dict().items()}
+  assert sorted(v.size for v in theirs.values()) == ours_sizes  # the same two MLPs and log-std
+  np.testing.assert_allclose(theirs["log_std"], -0.5)
+  with pytest.raises(ValueError, match="reward_scales"):
+    sb3.ppo_kwargs(config, ppo.HParams(reward_scale=0.01), episode_length=10)

@@ -62,7 +62,7 @@ def test_gif_writer_round_trip(tmp_path):
 
 
 def test_mp4_writer_round_trip(tmp_path):
-  imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="MP4 needs the [video] extra")
+  import imageio_ffmpeg  # in [test] and [video]
   frames = _moving_square(6, 32, 48)
   path = render.write_video(tmp_path / "a.mp4", frames, fps=20)
   reader = imageio_ffmpeg.read_frames(str(path))
