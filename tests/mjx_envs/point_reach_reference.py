@@ -4,8 +4,12 @@ import numpy as np
 
 from ppo.toy_envs import PointReachConfig
 
+# Short episodes and a wide success radius: both episode ends happen often in a few steps.
+OPTIONS = {"episode_length": 4, "success_radius": 0.3}
+CONFIG = PointReachConfig(**OPTIONS)
 
-def point_reach_step(obs, action, config=PointReachConfig()):
+
+def point_reach_step(obs, action, config=CONFIG):
   """obs [..., 4] = (pos, target - pos), action [..., 2] -> (next obs, reward, success)."""
   pos, target = obs[..., :2], obs[..., :2] + obs[..., 2:]
   new = np.clip(pos + config.max_speed * np.clip(action, -1, 1), -config.arena, config.arena)

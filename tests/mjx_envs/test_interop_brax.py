@@ -10,16 +10,17 @@ import pytest
 from brax import envs as brax_envs
 
 import ppo
+from ppo.evaluate import episode_statistics
 from mjx_envs.interop.brax_env import (BraxEnv, FromBrax, brax_trainer_compat,
                                        require_brax_trainer, wrap_for_training)
-from point_reach_reference import point_reach_step
+from point_reach_reference import OPTIONS, point_reach_step
 
 FAST_LENGTH = 20
 
 
 def fast_return(accelerate: np.ndarray) -> float:
   """Brax's `fast` by hand: velocity += dt where the action is > 0, position += dt * velocity,
-  reward = position; the return of one episode of [T] booleans."""
+  reward = position; the return of one episode of [T] accelerations in {0, 1} (or their means)."""
   dt, vel, pos, total = 0.02, 0.0, 0.0, 0.0
   for a in accelerate:
     vel += dt * a
@@ -47,31 +48,43 @@ def test_from_brax_steps_brax_env_with_a_time_limit():
 
 
 def test_our_ppo_trains_brax_fast_to_its_optimum():
+  """Eight seeds in one program (a run's deterministic policy reaches the optimum in about two
+  runs of three after 20 updates): the best reaches it, and they do far better than chance."""
   env = FromBrax(brax_envs.get_environment("fast"), episode_length=FAST_LENGTH)
   trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, n_steps=FAST_LENGTH, num_minibatches=4),
                            total_steps=16 * FAST_LENGTH * 20)
-  seed = int(np.random.default_rng().integers(2**31))
-  _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(seed), ppo.HParams())
-  returns = np.asarray(metrics["charts/episode_return"])
-  best, coin = fast_return(np.ones(FAST_LENGTH)), fast_return(np.ones(FAST_LENGTH)) / 2
-  assert returns[0] < 0.8 * best  # the first policy accelerates about half the time (~coin)
-  assert returns[-1] > 0.9 * best, (returns, best, coin)  # always accelerating: 0.616
+  hparams = ppo.HParams(learning_rate=1e-3)
+  keys = jax.random.split(jax.random.PRNGKey(int(np.random.default_rng().integers(2**31))), 8)
+
+  def train_and_evaluate(key):
+    state, metrics = trainer.train(key, hparams)
+    policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, True, {})
+    stats = episode_statistics(env, policy.act, jax.random.fold_in(key, 1), 4)
+    return metrics["charts/episode_return"][0], stats["mean_return"]
+
+  first, deterministic = map(np.asarray, jax.jit(jax.vmap(train_and_evaluate))(keys))
+  best = fast_return(np.ones(FAST_LENGTH))  # always accelerating: 0.616
+  chance = fast_return(np.full(FAST_LENGTH, 0.5))  # accelerating half the time: 0.308
+  assert first.mean() < 0.8 * best, first
+  np.testing.assert_allclose(deterministic.max(), best, rtol=1e-3)
+  assert deterministic.mean() > chance + 0.1, deterministic
 
 
 def test_wrap_for_training_fresh_resets_and_episode_info_match_the_reference():
   """The batched env Brax's trainer gets: done at termination or the time limit, `truncation`
   only at the latter, `steps` and episode sums restarting, fresh random episodes after a reset."""
-  length, num_envs = 4, 5
-  env = BraxEnv("point_reach", episode_length=length)
+  length, num_envs = OPTIONS["episode_length"], 5
+  env = BraxEnv("point_reach", **OPTIONS)
   with brax_trainer_compat():
     batched = wrap_for_training(env, episode_length=length)
   rng = np.random.default_rng()
   keys = jax.random.split(jax.random.PRNGKey(int(rng.integers(2**31))), num_envs)
   state = jax.jit(batched.reset)(keys)
   step = jax.jit(batched.step)
-  obs, steps, sums, ends = np.asarray(state.obs), np.zeros(num_envs), np.zeros(num_envs), 0
+  obs, steps, sums = np.asarray(state.obs), np.zeros(num_envs), np.zeros(num_envs)
+  ends = np.zeros(2, int)  # terminations, truncations
   for _ in range(3 * length):
-    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 1.0, (num_envs, 2)), -1, 1)
+    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 0.5, (num_envs, 2)), -1, 1)
     want_obs, want_reward, success = point_reach_step(obs, action)
     state = step(state, jnp.asarray(action, jnp.float32))
     steps, sums = steps + 1, sums + want_reward
@@ -86,8 +99,9 @@ def test_wrap_for_training_fresh_resets_and_episode_info_match_the_reference():
     np.testing.assert_allclose(obs[~done], want_obs[~done], atol=1e-5)
     for i in np.flatnonzero(done):
       assert not np.allclose(obs[i], want_obs[i], atol=1e-3)  # a fresh episode, not a cached one
-    steps[done], sums[done], ends = 0, 0, ends + done.sum()
-  assert ends >= num_envs
+    steps[done], sums[done] = 0, 0
+    ends += success.sum(), time_limit.sum()
+  assert ends.min() > 0
 
 
 def test_wrap_for_training_says_what_it_needs(monkeypatch):

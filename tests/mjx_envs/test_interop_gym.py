@@ -7,10 +7,9 @@ import pytest
 
 import ppo  # noqa: F401  (registers point_reach)
 from mjx_envs.interop.gym_env import GymEnv, GymVectorEnv
-from point_reach_reference import point_reach_step
+from point_reach_reference import OPTIONS, point_reach_step
 
-EPISODE_LENGTH = 4
-POINT = {"episode_length": EPISODE_LENGTH}
+EPISODE_LENGTH = OPTIONS["episode_length"]
 
 
 @pytest.mark.filterwarnings("ignore:.*infinity")  # unbounded observations, as MuJoCo's own envs
@@ -29,7 +28,7 @@ def test_gym_env_passes_gymnasiums_checker_on_a_panda_task():
 
 
 def test_gym_env_steps_match_the_numpy_reference():
-  env = GymEnv("point_reach", **POINT)
+  env = GymEnv("point_reach", **OPTIONS)
   rng = np.random.default_rng()
   obs, _ = env.reset(seed=int(rng.integers(2**31)))
   for t in range(EPISODE_LENGTH):
@@ -48,17 +47,17 @@ def test_gym_env_steps_match_the_numpy_reference():
 
 def test_vector_env_same_step_autoreset_matches_the_numpy_reference():
   num_envs = 5
-  venv = GymVectorEnv("point_reach", num_envs=num_envs, **POINT)
+  venv = GymVectorEnv("point_reach", num_envs=num_envs, **OPTIONS)
   assert venv.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
   assert venv.action_space.shape == (num_envs, 2)
   assert venv.single_observation_space.shape == (4,)
   rng = np.random.default_rng()
   obs, _ = venv.reset(seed=int(rng.integers(2**31)))
   steps = np.zeros(num_envs, int)
-  ends = 0
+  ends = np.zeros(2, int)  # terminations, truncations
   for _ in range(3 * EPISODE_LENGTH):
     # Mostly towards the target, so that some episodes terminate and others are truncated.
-    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 1.0, (num_envs, 2)), -1, 1)
+    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 0.5, (num_envs, 2)), -1, 1)
     want_obs, want_reward, success = point_reach_step(obs, action)
     obs, reward, terminated, truncated, infos = venv.step(action)
     steps += 1
@@ -75,8 +74,8 @@ def test_vector_env_same_step_autoreset_matches_the_numpy_reference():
       assert not np.allclose(obs[i], want_obs[i], atol=1e-3)
     np.testing.assert_array_equal(infos["is_success"], success)
     steps[done] = 0
-    ends += done.sum()
-  assert ends >= num_envs  # the loop exercised auto-resets
+    ends += terminated.sum(), truncated.sum()
+  assert ends.min() > 0  # the loop exercised both kinds of end and their auto-resets
   with pytest.raises(ValueError, match="shape"):
     venv.step(np.zeros((num_envs + 1, 2)))
 

@@ -8,14 +8,14 @@ pytest.importorskip("stable_baselines3")
 
 from mjx_envs.interop.sb3 import SB3VecEnv  # noqa: E402
 import ppo  # noqa: E402,F401  (registers point_reach)
-from point_reach_reference import point_reach_step  # noqa: E402
+from point_reach_reference import OPTIONS, point_reach_step  # noqa: E402
 
-EPISODE_LENGTH = 4
+EPISODE_LENGTH = OPTIONS["episode_length"]
 
 
 def test_sb3_vec_env_dones_and_terminal_observations_match_the_reference():
   num_envs = 6
-  venv = SB3VecEnv("point_reach", num_envs=num_envs, episode_length=EPISODE_LENGTH)
+  venv = SB3VecEnv("point_reach", num_envs=num_envs, **OPTIONS)
   rng = np.random.default_rng()
   venv.seed(int(rng.integers(2**31)))
   obs = venv.reset()
@@ -23,7 +23,7 @@ def test_sb3_vec_env_dones_and_terminal_observations_match_the_reference():
   steps = np.zeros(num_envs, int)
   truncations = terminations = 0
   for _ in range(3 * EPISODE_LENGTH):
-    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 1.0, (num_envs, 2)), -1, 1)
+    action = np.clip(obs[:, 2:] * 10 + rng.normal(0, 0.5, (num_envs, 2)), -1, 1)
     want_obs, want_reward, success = point_reach_step(obs, action)
     obs, reward, dones, infos = venv.step(action)
     steps += 1
