@@ -6,8 +6,8 @@
 MuJoCo chooses its OpenGL platform from ``MUJOCO_GL`` when ``mujoco`` is first imported (so before
 ``import mjx_envs``). On a machine without a display use ``MUJOCO_GL=egl`` (libEGL with Mesa's
 software renderer where there is no GPU; Debian/Ubuntu packages ``libegl1 libgl1-mesa-dri``) or
-``MUJOCO_GL=osmesa`` (``libosmesa6``); ``scripts/render.py`` picks one itself. GIF needs only Pillow; MP4 needs the ``[video]`` extra (imageio-ffmpeg,
-which ships its own ffmpeg binary).
+``MUJOCO_GL=osmesa`` (``libosmesa6``); ``scripts/render.py`` picks one itself. GIF needs only
+Pillow; MP4 needs the ``[video]`` extra (imageio-ffmpeg, which ships its own ffmpeg binary).
 """
 
 from __future__ import annotations

@@ -13,10 +13,11 @@ initial states (Brax's own `AutoResetWrapper` returns every env to the first sta
 
 Brax 0.14's trainers call `jax.device_put_replicated`, which JAX 0.10 removed (google/brax#671),
 so on the JAX versions this project supports, call them inside `with brax_trainer_compat():` (a
-replacement, present only while the block runs); `wrap_for_training` says so with a
-clear error otherwise. The adapter's own code uses no removed or deprecated API. `BraxEnv.step` reports `done` for a termination
-only (success, failure, unstable physics), as Brax envs do: the time limit is the `episode_length`
-given to Brax, which must equal the task's. All of our state (physics and `info`) is the Brax
+replacement, present only while the block runs); `wrap_for_training` says so with a clear error
+otherwise. The adapter's own code uses no removed or deprecated API.
+
+`BraxEnv.step` reports `done` for a termination only (success, failure, unstable physics), as Brax
+envs do: the time limit is the `episode_length` given to Brax, which must equal the task's. All of our state (physics and `info`) is the Brax
 `pipeline_state`, so Brax's own wrappers (whose reset restores `pipeline_state` and `obs`) also
 keep it consistent.
 
@@ -61,8 +62,8 @@ def brax_trainer_compat():
   """Lets Brax 0.14's trainers run on a JAX without `jax.device_put_replicated`.
 
   While the block runs, `jax.device_put_replicated` is a replacement that stacks a copy per
-  device (only where JAX lacks it; it is removed again on exit). Nothing else is changed, and this project's own code
-  never calls it.
+  device (only where JAX lacks it; it is removed again on exit). Nothing else is changed, and this
+  project's own code never calls it.
   """
   if hasattr(jax, "device_put_replicated"):
     yield

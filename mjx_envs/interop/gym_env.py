@@ -80,6 +80,7 @@ class GymEnv(gymnasium.Env):
     return np.array(self._state.obs, np.float32), {}
 
   def step(self, action):
+    """One control step -> (obs [D], reward, terminated, truncated, info with the metrics)."""
     if self._state is None:
       raise RuntimeError("call reset() before step()")
     action = jnp.asarray(np.asarray(action, np.float32).reshape(self.action_space.shape))
@@ -113,7 +114,8 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
     self.batched = mjx_envs.BatchedEnv(self.task, num_envs)
     self.num_envs = self.batched.num_envs
     self.single_observation_space, self.single_action_space = _spaces(self.task)
-    self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
+    self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space,
+                                                                num_envs)
     self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
     self._reset = jax.jit(self.batched.reset)
     self._step = jax.jit(self.batched.step)
@@ -131,6 +133,8 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
     return np.array(self._state.obs, np.float32), {}
 
   def step(self, actions):
+    """Steps every env ([num_envs, A] actions) -> (obs, reward, terminated, truncated, infos), each
+    [num_envs]; finished envs restart in the same step (see the module docstring)."""
     if self._state is None:
       raise RuntimeError("call reset() before step()")
     actions = jnp.asarray(np.asarray(actions, np.float32).reshape(self.action_space.shape))

@@ -28,7 +28,8 @@ def read_events(path):
 def read_scalars(run_dir):
   """{tag: {step: value}} of every event file of a run, in the order they were written."""
   scalars = {}
-  for path in sorted(pathlib.Path(run_dir).glob("events.out.tfevents.*"), key=lambda p: p.stat().st_mtime_ns):
+  paths = sorted(pathlib.Path(run_dir).glob("events.out.tfevents.*"), key=lambda p: p.stat().st_mtime_ns)
+  for path in paths:
     for event in read_events(path):
       if event.HasField("session_log") and event.session_log.status == event_pb2.SessionLog.START:
         for values in scalars.values():
