@@ -22,7 +22,10 @@ def _cli(*args, **kwargs):
     "script, flags",
     [("scripts/sweep.py", ["--ent-coefs", "--clip-ranges", "--seeds", "--total-steps", "--num-envs", "--resume"]),
      ("scripts/evaluate.py", ["--policy", "--episodes"]),
-     ("benchmarks/ppo_throughput.py", ["--json", "--quick", "--task"])],
+     ("benchmarks/ppo_throughput.py", ["--json", "--quick", "--task"]),
+     # SB3's script and benchmark import SB3 only once they run: --help works without the extra.
+     ("scripts/sb3_train.py", ["--total-steps", "--num-envs", "--ent-coef", "--eval-envs"]),
+     ("benchmarks/sb3_comparison.py", ["--json", "--quick", "--chunks", "--reward-factor"])],
 )
 def test_help(script, flags):
   result = _cli(script, "--help", timeout=60)
