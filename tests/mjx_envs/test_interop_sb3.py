@@ -45,6 +45,7 @@ def test_sb3_vec_env_dones_and_terminal_observations_match_the_reference():
   assert venv.get_attr("episode_length") == [EPISODE_LENGTH] * num_envs
 
 
+@pytest.mark.slow  # 5 s on an idle 2-core machine, minutes on a loaded one (torch updates)
 def test_sb3_ppo_learns_point_reach_on_a_tiny_budget():
   from stable_baselines3 import PPO
   from stable_baselines3.common.evaluation import evaluate_policy
