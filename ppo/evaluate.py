@@ -94,6 +94,24 @@ def evaluate(env: mjx_envs.Env, policy: Policy, key: jax.Array, num_episodes: in
   return {k: float(v) for k, v in run(key, policy.params, policy.obs_stats).items()}
 
 
+def run_statistics(env: mjx_envs.Env, networks: Networks, normalize_observations: bool,
+                   num_episodes: int) -> Callable[[PolicyParams, normalization.RunningStats, jax.Array], dict]:
+  """One run's deterministic statistics as a function of (params, obs_stats, key), to be vmapped over a
+  sweep's runs (`evaluate_grid`, or `ppo.sharding.parallel` over devices).
+
+  Raises:
+    ValueError: if `num_episodes` < 1.
+  """
+  if num_episodes < 1:
+    raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+
+  def one(params, obs_stats, key):
+    policy = Policy(networks, params, obs_stats, normalize_observations, {})
+    return episode_statistics(env, policy.act, key, num_episodes)
+
+  return one
+
+
 def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
                   obs_stats: normalization.RunningStats, normalize_observations: bool, key: jax.Array,
                   num_episodes: int) -> dict[str, np.ndarray]:
@@ -104,12 +122,6 @@ def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
   Returns:
     success_rate, mean_return, mean_length, each [C, S].
   """
-  if num_episodes < 1:
-    raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-
-  def one(params, obs_stats):
-    policy = Policy(networks, params, obs_stats, normalize_observations, {})
-    return episode_statistics(env, policy.act, key, num_episodes)
-
-  stats = jax.jit(jax.vmap(jax.vmap(one)))(params, obs_stats)
+  one = run_statistics(env, networks, normalize_observations, num_episodes)
+  stats = jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, 0, None)), in_axes=(0, 0, None)))(params, obs_stats, key)
   return {k: np.asarray(v) for k, v in stats.items()}

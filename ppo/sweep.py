@@ -1,7 +1,9 @@
 """A grid of PPO configurations x seeds trained in one compiled program, chunk by chunk.
 
-`run_sweep(SweepConfig(...))` builds the grid (validated before anything compiles), compiles
-`jit(vmap(vmap(run_chunk)))` once, and after every chunk of updates writes, atomically, into `out`:
+`run_sweep(SweepConfig(...))` builds the grid (validated before anything compiles), flattens its runs
+(run r = c * S + s), splits them into equal blocks over every visible device (`ppo.sharding`: padded
+with repeated runs whose outputs are dropped when the device count does not divide them), compiles
+`jit(shard_map(vmap(run_chunk)))` once, and after every chunk of updates writes, atomically, into `out`:
 
     config.json          the sweep's settings, the derived schedule and the grid
     checkpoint.npz       the whole gridded train state + metrics so far (what `resume` continues from)
@@ -14,6 +16,9 @@ and at the end:
 
 A killed run resumed with `resume=True` continues from its last complete chunk and gives the same
 result as an uninterrupted one (the program is deterministic, and its whole state is checkpointed).
+The checkpoint holds the unpadded [C, S, ...] state, so a run may resume on another number of devices.
+With several processes (`jax.distributed`), every process runs the same program on its own devices and
+process 0 alone writes the files.
 """
 
 from __future__ import annotations
@@ -33,8 +38,8 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, plots
-from ppo.evaluate import evaluate_grid
+from ppo import checkpoint, plots, sharding
+from ppo.evaluate import run_statistics
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_hparams
 from ppo.train import Trainer, make_train
 
@@ -42,6 +47,7 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
+LAUNCH_FIELDS = ("out", "devices")  # may differ when a run is resumed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +77,10 @@ class SweepConfig:
   adds `eval_success_rate` / `eval_return` to summary.json."""
   resume: bool = False
   """Continue the run in `out` from its last checkpoint (starts afresh where there is none)."""
+  devices: int = 0
+  """Devices to spread the runs over: 0 = every visible device (of every process under jax.distributed),
+  N = the first N; a run count they do not divide is padded with repeated runs whose outputs are dropped.
+  On CPU, scripts/sweep.py --devices N makes N host devices (0: as XLA_FLAGS says, 1 by default)."""
   task_options: str = "{}"
   """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
@@ -146,12 +156,16 @@ def grid_functions(trainer: Trainer) -> tuple[Callable, Callable]:
 
 
 @functools.lru_cache(maxsize=8)
-def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, updates_per_chunk: int):
+def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, updates_per_chunk: int,
+             mesh: jax.sharding.Mesh):
   """(env, trainer, init, run_chunk) for these static settings, built once per process: a later sweep
-  with other swept *values* (or a resume) reuses the compiled programs, since those values are traced."""
+  with other swept *values* (or a resume) reuses the compiled programs, since those values are traced.
+  `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`)."""
   env = mjx_envs.make(task, **json.loads(task_options))
   trainer = make_train(env, config, total_steps, updates_per_chunk)
-  return (env, trainer) + grid_functions(trainer)
+  init = sharding.parallel(trainer.init, mesh)
+  run_chunk = sharding.parallel(trainer.run_chunk, mesh, donate_argnums=0)
+  return env, trainer, init, run_chunk
 
 
 @dataclasses.dataclass
@@ -178,38 +192,49 @@ def run_sweep(
   """
   grid = build_grid(cfg)
   task_options = _task_options(cfg)
+  shape = (len(grid.configs), len(grid.seeds))
+  layout = sharding.RunLayout(sharding.run_mesh(cfg.devices), math.prod(shape))
   env, trainer, init, run_chunk = _program(
-      cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk
+      cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
+      layout.mesh,
   )
+  writer = sharding.is_writer()
   out = pathlib.Path(cfg.out)
-  config_record = _config_record(cfg, trainer, grid, task_options)
-  resuming = _prepare_out_dir(out, cfg, config_record)
+  config_record = _config_record(cfg, trainer, grid, task_options, layout)
+  resuming = _prepare_out_dir(out, cfg, config_record, write=writer)
 
-  keys = grid.keys()
+  # Host arrays of every run, [R, ...]: run r = (c, s) = divmod(r, S).
+  keys, run_hparams = _runs(grid.keys()), jax.tree.map(lambda x: np.repeat(x, shape[1]), grid.hparams)
   start = time.perf_counter()
-  template = jax.eval_shape(init, keys, grid.hparams)
+  hparams = layout.shard(run_hparams)
   if resuming:
-    state, history, chunks_done = checkpoint.load_checkpoint(out / "checkpoint.npz", template)
-    state = jax.device_put(state)
+    template = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct(shape + x.shape[1:], x.dtype),
+        jax.eval_shape(jax.vmap(trainer.init), keys, run_hparams),
+    )
+    host_state, history, chunks_done = checkpoint.load_checkpoint(out / "checkpoint.npz", template)
+    state = layout.shard(_runs(host_state))
   else:
-    state, history, chunks_done = init(keys, grid.hparams), {}, 0
-  compiled = run_chunk.lower(template, grid.hparams).compile()
+    state, history, chunks_done = init(layout.shard(keys), hparams), {}, 0
+  compiled = run_chunk.lower(state, hparams).compile()
   compile_seconds = time.perf_counter() - start
 
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
-  shape = (len(grid.configs), len(grid.seeds))
-  with _Progress(progress, trainer.total_steps * math.prod(shape), chunks_done * run_steps * math.prod(shape)) as bar:
+  with _Progress(progress and writer, trainer.total_steps * math.prod(shape),
+                 chunks_done * run_steps * math.prod(shape)) as bar:
     for chunk in range(chunks_done, trainer.num_chunks):
       tic = time.perf_counter()
-      state, metrics = compiled(state, grid.hparams)
-      metrics = jax.device_get(metrics)
+      state, metrics = compiled(state, hparams)
+      metrics = _grid_shaped(layout.gather(metrics), shape)
       seconds = time.perf_counter() - tic
       run_seconds += seconds
       metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
       history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
-      checkpoint.save_checkpoint(out / "checkpoint.npz", state, history, chunk + 1)
-      checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
+      host_state = _grid_shaped(layout.gather(state), shape)
+      if writer:
+        checkpoint.save_checkpoint(out / "checkpoint.npz", host_state, history, chunk + 1)
+        checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
       bar.advance(run_steps * math.prod(shape), seconds, metrics)
       if on_chunk is not None:
         on_chunk(chunk + 1)
@@ -217,17 +242,29 @@ def run_sweep(
   summary = summarize(history, grid)
   if cfg.eval_episodes > 0:
     tic = time.perf_counter()
-    stats = evaluate_grid(
-        env, trainer.networks, state.params, state.obs_stats, cfg.ppo.normalize_observations,
-        jax.random.PRNGKey(EVAL_SEED), cfg.eval_episodes,
+    evaluate = sharding.parallel(
+        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
     )
-    for entry, success, ret in zip(summary, stats["success_rate"].ravel(), stats["mean_return"].ravel()):
+    eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
+    stats = layout.gather(evaluate(state.params, state.obs_stats, eval_keys))
+    for entry, success, ret in zip(summary, stats["success_rate"], stats["mean_return"]):
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
-  checkpoint.write_json(out / "summary.json", summary)
-  _save_best_policy(out / "best_policy.msgpack", state, summary, grid, cfg, trainer, env, task_options)
-  plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
+  if writer:
+    checkpoint.write_json(out / "summary.json", summary)
+    _save_best_policy(out / "best_policy.msgpack", host_state, summary, grid, cfg, trainer, env, task_options)
+    plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
+
+
+def _runs(tree: Any) -> Any:
+  """Host leaves [C, S, ...] -> [C * S, ...], run r = c * S + s."""
+  return jax.tree.map(lambda x: np.reshape(x, (-1,) + np.shape(x)[2:]), tree)
+
+
+def _grid_shaped(tree: Any, shape: tuple[int, int]) -> Any:
+  """Host leaves [C * S, ...] -> [C, S, ...]."""
+  return jax.tree.map(lambda x: np.reshape(x, shape + np.shape(x)[1:]), tree)
 
 
 def summarize(metrics: dict[str, np.ndarray], grid: Grid) -> list[dict[str, Any]]:
@@ -268,7 +305,8 @@ def _json_float(x) -> float | None:
   return None if not np.isfinite(x) else float(x)
 
 
-def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict) -> dict[str, Any]:
+def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict,
+                   layout: sharding.RunLayout) -> dict[str, Any]:
   sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
   sweep["out"] = str(cfg.out)
   return {
@@ -284,20 +322,28 @@ def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options:
       },
       "grid": grid.configs,
       "seeds": grid.seeds,
+      "devices": {
+          "platform": layout.mesh.devices.flat[0].platform,
+          "count": layout.num_devices,
+          "processes": jax.process_count(),
+          "padded_runs": layout.padded_runs,
+      },
   }
 
 
-def _prepare_out_dir(out: pathlib.Path, cfg: SweepConfig, record: dict[str, Any]) -> bool:
-  """Checks `out` against `cfg.resume` and writes config.json; True if a checkpoint is to be resumed."""
+def _prepare_out_dir(out: pathlib.Path, cfg: SweepConfig, record: dict[str, Any], write: bool) -> bool:
+  """Checks `out` against `cfg.resume` and (if `write`) writes config.json; True if a checkpoint is to be
+  resumed."""
   has_checkpoint = (out / "checkpoint.npz").exists()
   if has_checkpoint and not cfg.resume:
     raise FileExistsError(f"{out} already holds a run: pass --resume to continue it, or choose another --out")
   if has_checkpoint:
     stored = json.loads((out / "config.json").read_text())["sweep"]
-    changed = sorted(k for k in record["sweep"] if k != "out" and stored.get(k) != record["sweep"][k])
+    changed = sorted(k for k in record["sweep"] if k not in LAUNCH_FIELDS and stored.get(k) != record["sweep"][k])
     if changed:
       raise ValueError(f"--resume with settings that differ from the run in {out}: {changed}")
-  checkpoint.write_json(out / "config.json", record)
+  if write:
+    checkpoint.write_json(out / "config.json", record)
   return has_checkpoint
 
 
