@@ -8,6 +8,13 @@ flag is added only for jaxlib < 0.11 (what Python 3.11 installs: jax 0.11+ needs
 batch is the parallelism), and the concurrency-optimised scheduler was seen to deadlock inside the
 batched Cholesky of the implicitfast integrator at >= 256 envs.
 
+jaxlib 0.10's LAPACK kernels (QR, Cholesky, ...) split a batch into tasks on XLA:CPU's intra-op thread
+pool and block their own pool thread until those tasks finish; with several host devices every device's
+computation holds a pool thread too, so a pool no larger than the calls blocked at once deadlocks (seen:
+the orthogonal initialisation inside a sharded sweep, 2-4 host devices on 2 cores, most runs). jaxlib
+0.11.1+ builds leave that path out. So for jaxlib < 0.11 with more than one host device, the pool is
+sized (``PJRT_NPROC``, read when the CPU client starts) well above what can block at once.
+
 XLA reads ``XLA_FLAGS`` when its backend first initialises, so call :func:`configure_cpu` before the
 first JAX computation (importing jax is fine). Scripts, benchmarks and the test configuration do this;
 library code never mutates the environment on import.
@@ -24,6 +31,8 @@ CPU_XLA_FLAGS = (
 
 
 FUSION_EMITTERS_OFF = "--xla_cpu_use_fusion_emitters=false"
+DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count"
+POOL_THREADS_PER_DEVICE = 8  # > the LAPACK calls one device's computation may block at once (6 QRs in init)
 
 
 def _jaxlib_version() -> tuple[int, ...]:
@@ -49,7 +58,8 @@ def _backends_initialised() -> bool:
 
 
 def configure_cpu(num_devices: int | None = None) -> str:
-  """Appends the CPU XLA flags (and optionally a host device count) to ``XLA_FLAGS``.
+  """Appends the CPU XLA flags (and optionally a host device count) to ``XLA_FLAGS``; with jaxlib < 0.11
+  and more than one host device, also sets ``PJRT_NPROC`` (unless set) to avoid its LAPACK deadlock.
 
   Args:
     num_devices: if given, expose this many CPU devices (for sharded sweeps on one host).
@@ -68,11 +78,14 @@ def configure_cpu(num_devices: int | None = None) -> str:
   flags = os.environ.get("XLA_FLAGS", "").split()
   wanted = list(cpu_xla_flags())
   if num_devices is not None:
-    flags = [f for f in flags if not f.startswith("--xla_force_host_platform_device_count")]
-    wanted.append(f"--xla_force_host_platform_device_count={int(num_devices)}")
+    flags = [f for f in flags if not f.startswith(DEVICE_COUNT_FLAG)]
+    wanted.append(f"{DEVICE_COUNT_FLAG}={int(num_devices)}")
   for flag in wanted:
     name = flag.split("=")[0]
     if not any(f.split("=")[0] == name for f in flags):
       flags.append(flag)
   os.environ["XLA_FLAGS"] = " ".join(flags)
+  host_devices = max([int(f.split("=")[1]) for f in flags if f.startswith(DEVICE_COUNT_FLAG + "=")] or [1])
+  if host_devices > 1 and _jaxlib_version() < (0, 11) and "PJRT_NPROC" not in os.environ:
+    os.environ["PJRT_NPROC"] = str(max(os.cpu_count() or 1, POOL_THREADS_PER_DEVICE * host_devices))
   return os.environ["XLA_FLAGS"]

@@ -54,7 +54,12 @@ def _sweep_cli(*args: str, num_devices: int | None = None) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen, timeout: float = 300) -> str:
-  stdout, stderr = proc.communicate(timeout=timeout)
+  try:
+    stdout, stderr = proc.communicate(timeout=timeout)
+  except subprocess.TimeoutExpired:
+    proc.kill()
+    stdout, stderr = proc.communicate()
+    pytest.fail(f"scripts/sweep.py ran past {timeout} s (a deadlock?): {stderr[-4000:]}")
   assert proc.returncode == 0, stderr[-4000:]
   return stdout
 
