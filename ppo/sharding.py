@@ -5,6 +5,8 @@ blocks along a 1-D device mesh with axis `runs`, and `shard_map` gives every dev
 train with the same vmapped program: no data moves between devices while training. A number of runs
 that the device count does not divide is padded with repeats of the first runs, whose outputs are
 dropped, so any grid runs on any number of devices (the padded runs cost compute, not correctness).
+A given device count is deterministic; another count vmaps other block sizes, which XLA may compile
+into other instruction sequences, so runs agree within float rounding (which training can amplify).
 
 After `jax.distributed.initialize()`, `jax.devices()` lists the devices of every process: the mesh spans
 all of them, every process holds the blocks of its own devices, and `RunLayout.gather` copies the

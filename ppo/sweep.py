@@ -16,7 +16,8 @@ and at the end:
 
 A killed run resumed with `resume=True` continues from its last complete chunk and gives the same
 result as an uninterrupted one (the program is deterministic, and its whole state is checkpointed).
-The checkpoint holds the unpadded [C, S, ...] state, so a run may resume on another number of devices.
+The checkpoint holds the unpadded [C, S, ...] state, so a run may resume on another number of devices
+(then equal to the uninterrupted run within float rounding, see `ppo.sharding`).
 With several processes (`jax.distributed`), every process runs the same program on its own devices and
 process 0 alone writes the files.
 """

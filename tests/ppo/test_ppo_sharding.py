@@ -8,7 +8,8 @@ this process has the one CPU device of tests/conftest.py and computes the refere
 Runs are compared within float32 rounding, not bit for bit: each device vmaps its own block of runs,
 and XLA may compile another batch size into other (equally valid) instruction sequences. Seen on
 jax 0.12.1: blocks of 2 runs matched the one-device sweep bit for bit, blocks of 1 run differed by
-<= 1.2e-6 after 4 updates.
+<= 1.2e-6 after 4 updates. The runs here are short on purpose: training amplifies rounding, and over
+tens of updates a run may drift well past any float tolerance (README, multi-device sweeps).
 """
 
 import dataclasses
