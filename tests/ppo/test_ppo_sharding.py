@@ -25,6 +25,7 @@ import pytest
 import tyro
 
 import ppo
+from mjx_envs import xla
 from ppo import sharding
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -42,9 +43,9 @@ class Killed(Exception):
 
 def _env(num_devices: int | None) -> dict[str, str]:
   env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-  flags = [f for f in env.get("XLA_FLAGS", "").split() if not f.startswith("--xla_force_host_platform_device_count")]
+  flags = [f for f in env.get("XLA_FLAGS", "").split() if not f.startswith(xla.DEVICE_COUNT_FLAG)]
   if num_devices is not None:
-    flags.append(f"--xla_force_host_platform_device_count={num_devices}")
+    flags.append(f"{xla.DEVICE_COUNT_FLAG}={num_devices}")
   env["XLA_FLAGS"] = " ".join(flags)
   return env
 
@@ -150,13 +151,13 @@ print("ok")
   assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-4000:]
 
 
-def test_more_devices_than_visible_is_a_clear_error():
+def test_more_devices_than_visible_is_a_clear_error(tmp_path):
   with pytest.raises(ValueError, match="devices=2, but 1 cpu device"):
     sharding.run_mesh(2)
   with pytest.raises(ValueError, match="devices=-1"):
     sharding.run_mesh(-1)
   with pytest.raises(ValueError, match="devices=2"):
-    ppo.run_sweep(ppo.SweepConfig(devices=2), progress=False)
+    ppo.run_sweep(ppo.SweepConfig(devices=2, out=tmp_path), progress=False)
 
 
 @pytest.mark.slow
