@@ -55,6 +55,11 @@ def parse_args(argv=None):
   p.add_argument("--physics-budget", type=int, default=None,
                  help="physics steps per timed run and row (default 50000; quick 20000)")
   p.add_argument("--no-playground", action="store_true", help="skip the Playground row")
+  p.add_argument("--playground-envs", type=str, default=None,
+                 help="comma-separated env counts of the Playground rows (default: 64 and 1024 among "
+                 "--envs; quick: 64)")
+  p.add_argument("--ref-threads", type=str, default="all,1",
+                 help="threads of the mujoco.rollout references: 'all' (every core) and/or numbers")
   p.add_argument("--mjx-options", action="store_true",
                  help="instead: MJX throughput of solver/model option variants (64 envs)")
   p.add_argument("--variants", type=str, default="",
@@ -230,7 +235,6 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
   import mjx_envs  # pylint: disable=import-outside-toplevel
   from mjx_envs import panda, physics as physics_lib  # pylint: disable=import-outside-toplevel
 
-  ncpu = os.cpu_count() or 1
   rows = []
   for n_cubes in cubes:
     task = find_task_with_cubes(n_cubes)
@@ -239,7 +243,7 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
       model, n_substeps, label = proto.model, proto.config.n_substeps, task
     else:
       model, n_substeps, label = scene_model(n_cubes), 10, f"scene_{n_cubes}cubes"
-    refs = {nt: Reference(model, nt, _home_state(model, panda)) for nt in sorted({ncpu, 1})}
+    refs = {nt: Reference(model, nt, _home_state(model, panda)) for nt in ref_threads(args)}
     for num_envs in envs:
       steps = steps_for(num_envs, n_substeps, budget)
       nstep = steps * n_substeps
@@ -281,7 +285,12 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
   return rows
 
 
-def playground_rows(envs, repeats, budget, log):
+def ref_threads(args):
+  ncpu = os.cpu_count() or 1
+  return sorted({ncpu if t == "all" else int(t) for t in args.ref_threads.split(",") if t})
+
+
+def playground_rows(args, envs, repeats, budget, log):
   """PandaPickCube of MuJoCo Playground (impl='jax'), with its own rollout reference."""
   if importlib.util.find_spec("mujoco_playground") is None:
     log("  playground: mujoco_playground not importable, skipped")
@@ -292,8 +301,7 @@ def playground_rows(envs, repeats, budget, log):
   env = registry.load("PandaPickCube", config_overrides={"impl": "jax"})
   n_substeps = int(round(env.dt / env.sim_dt))
   model = env.mj_model
-  ncpu = os.cpu_count() or 1
-  refs = {nt: Reference(model, nt, _pg_state(model)) for nt in sorted({ncpu, 1})}
+  refs = {nt: Reference(model, nt, _pg_state(model)) for nt in ref_threads(args)}
   rows = []
   for num_envs in envs:
     steps = steps_for(num_envs, n_substeps, budget)
@@ -527,7 +535,9 @@ def main(argv=None):
     if not args.no_playground:
       # Playground's MJX compiles for minutes on a small CPU: 64 envs (and 1024 in a full run).
       pg_envs = (64,) if args.quick else tuple(n for n in envs if n in (64, 1024)) or envs[-1:]
-      rows += playground_rows(pg_envs, repeats, budget, log)
+      if args.playground_envs:
+        pg_envs = tuple(int(x) for x in args.playground_envs.split(","))
+      rows += playground_rows(args, pg_envs, repeats, budget, log)
     rows = add_ratios(rows)
   print_table(rows)
   payload = {

@@ -71,6 +71,9 @@ class SweepConfig:
   adds `eval_success_rate` / `eval_return` to summary.json."""
   resume: bool = False
   """Continue the run in `out` from its last checkpoint (starts afresh where there is none)."""
+  train_seconds: float = 0.0
+  """Wall-clock budget for training (0 = none): after the chunk that crosses it, training stops short
+  of `total_steps`; the metrics, summary and evaluation then cover the steps actually done."""
   task_options: str = "{}"
   """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
@@ -118,6 +121,8 @@ def build_grid(cfg: SweepConfig) -> Grid:
     raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
   if cfg.eval_episodes < 0:
     raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes}")
+  if cfg.train_seconds < 0:
+    raise ValueError(f"train_seconds must be >= 0, got {cfg.train_seconds}")
   fixed = {
       "gamma": cfg.gamma,
       "gae_lambda": cfg.gae_lambda,
@@ -213,6 +218,10 @@ def run_sweep(
       bar.advance(run_steps * math.prod(shape), seconds, metrics)
       if on_chunk is not None:
         on_chunk(chunk + 1)
+      if cfg.train_seconds and run_seconds >= cfg.train_seconds and chunk + 1 < trainer.num_chunks:
+        print(f"{cfg.task}: train_seconds={cfg.train_seconds:g} reached after {chunk + 1} of "
+              f"{trainer.num_chunks} chunks; stopping early", flush=True)
+        break
 
   summary = summarize(history, grid)
   if cfg.eval_episodes > 0:
@@ -225,7 +234,7 @@ def run_sweep(
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
   checkpoint.write_json(out / "summary.json", summary)
-  _save_best_policy(out / "best_policy.msgpack", state, summary, grid, cfg, trainer, env, task_options)
+  _save_best_policy(out / "best_policy.msgpack", state, history, summary, grid, cfg, env, task_options)
   plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
 
@@ -269,7 +278,8 @@ def _json_float(x) -> float | None:
 
 
 def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict) -> dict[str, Any]:
-  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
+  # resume and train_seconds are how to run, not what: a resumed sweep may change them.
+  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("resume", "train_seconds")}
   sweep["out"] = str(cfg.out)
   return {
       "sweep": json.loads(json.dumps(sweep)),  # tuples -> lists, as they read back
@@ -306,7 +316,7 @@ def _with_axes(history: dict[str, np.ndarray], grid: Grid) -> dict[str, np.ndarr
   return {**history, **axes, "seed": np.array(grid.seeds), "label": np.array(grid.labels)}
 
 
-def _save_best_policy(path, state, summary, grid, cfg, trainer, env, task_options) -> None:
+def _save_best_policy(path, state, history, summary, grid, cfg, env, task_options) -> None:
   """Saves the run with the highest final success rate (ties: highest final return)."""
   missing_last = lambda x: -math.inf if x is None else x  # None: no episode finished in the window
   rank = lambda e: (missing_last(e["final_success_rate"]), missing_last(e["final_return"]))
@@ -321,7 +331,7 @@ def _save_best_policy(path, state, summary, grid, cfg, trainer, env, task_option
       "hidden_sizes": list(cfg.ppo.hidden_sizes),
       "activation": cfg.ppo.activation,
       "normalize_observations": cfg.ppo.normalize_observations,
-      "env_steps": trainer.total_steps,
+      "env_steps": int(history["charts/env_steps"][c, s, -1]),
       **summary[best],
   }
   checkpoint.save_policy(path, pick(state.params), pick(state.obs_stats), meta)

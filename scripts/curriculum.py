@@ -53,9 +53,16 @@ class CurriculumConfig:
   """Fresh episodes for each run's deterministic evaluation."""
   task_options: str = "{}"
   """JSON object of task config overrides applied to every task."""
+  train_seconds: float = 0.0
+  """Training wall-clock budget per task (0 = none): a task's training stops after the chunk that crosses
+  it, and its row reports the env steps actually done (see `SweepConfig.train_seconds`)."""
   time_budget: float = 0.0
   """Seconds for the whole curriculum (0 = unlimited); a task starts only if the previous task's
   wall-clock still fits in what is left."""
+  parallel: bool = False
+  """Train the tasks at the same time, one process each, sharing the device (on a GPU: compiles overlap
+  on the host's cores, and each process gets 1/len(tasks) of the GPU memory). Each task's row then
+  reports the wall-clock of a shared device; its command is the one-task command."""
   out: pathlib.Path = pathlib.Path("runs/curriculum")
   """Sweep output directories go here, one per task."""
   results: pathlib.Path = pathlib.Path("results")
@@ -86,6 +93,9 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "best": best,
       "configs": per_config,
       "env_steps_per_run": trainer_steps,
+      "env_steps_planned_per_run": cfg.total_steps,
+      "num_envs_per_run": cfg.num_envs,
+      "task_options": json.loads(cfg.task_options),
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,
@@ -93,11 +103,61 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "train_s": result.run_seconds,
       "env_steps_per_s": trainer_steps * runs / result.run_seconds,
       "eval_episodes": cfg.eval_episodes,
-      "command": "python scripts/curriculum.py " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+      "command": "python scripts/curriculum.py " + shlex.join(sys.argv[1:]),
   }
 
 
+def _cli_args(cfg: CurriculumConfig, skip: tuple[str, ...]) -> list[str]:
+  """The flags that reproduce `cfg`'s non-default fields (except `skip`)."""
+  args = []
+  for field in dataclasses.fields(cfg):
+    value, default = getattr(cfg, field.name), field.default
+    if field.name in skip or value == default:
+      continue
+    flag = "--" + field.name.replace("_", "-")
+    if isinstance(value, bool):
+      args.append(flag if value else "--no-" + field.name.replace("_", "-"))
+    elif isinstance(value, tuple):
+      args += [flag, *map(str, value)]
+    else:
+      args += [flag, str(value)]
+  return args
+
+
+def run_parallel(cfg: CurriculumConfig) -> int:
+  """One `curriculum.py --tasks <task>` process per task, at once; returns the number that failed."""
+  import os  # pylint: disable=import-outside-toplevel
+  import subprocess  # pylint: disable=import-outside-toplevel
+
+  cfg.out.mkdir(parents=True, exist_ok=True)
+  env = dict(os.environ)
+  env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+  env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.75, 0.9 / len(cfg.tasks)):.3f}")
+  base = _cli_args(cfg, skip=("tasks", "parallel"))
+  procs = {}
+  for task in cfg.tasks:
+    log = open(cfg.out / f"{task}.log", "w")  # pylint: disable=consider-using-with
+    command = [sys.executable, __file__, "--tasks", task, *base]
+    procs[task] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log)
+    print(f"started {task}: {shlex.join(command[1:])}", flush=True)
+  failed = 0
+  for task, (proc, log) in procs.items():
+    code = proc.wait()
+    log.close()
+    failed += code != 0
+    tail = (cfg.out / f"{task}.log").read_text().strip().splitlines()[-1:] or [""]
+    print(f"{task}: exit {code}: {tail[0]}", flush=True)
+  return failed
+
+
 def main(cfg: CurriculumConfig) -> None:
+  if len(set(cfg.tasks)) != len(cfg.tasks):
+    raise ValueError(f"--tasks names a task twice: {cfg.tasks}")
+  if cfg.parallel and len(cfg.tasks) > 1:
+    if cfg.time_budget:
+      raise ValueError("--time-budget applies to tasks run one after another; with --parallel use "
+                       "--train-seconds")
+    sys.exit(1 if run_parallel(cfg) else 0)
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
@@ -119,7 +179,7 @@ def main(cfg: CurriculumConfig) -> None:
         task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
         learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
         updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
-        eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale,
+        eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
         ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
                           n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches),
     )

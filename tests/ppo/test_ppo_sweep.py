@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ppo
+from ppo import checkpoint
 
 CFG = ppo.SweepConfig(
     task="point_reach",
@@ -98,3 +99,29 @@ def test_killed_run_resumes_to_the_same_result(straight, tmp_path):
     for key in uninterrupted.files:
       if key.startswith("state/"):
         np.testing.assert_allclose(resumed[key], uninterrupted[key], atol=1e-6, rtol=0, err_msg=key)
+
+
+def test_train_seconds_stops_early_and_resume_completes(straight, tmp_path):
+  out_straight, _ = straight
+  cfg = dataclasses.replace(CFG, out=tmp_path, train_seconds=1e-9)  # crossed by the first chunk
+  result = ppo.run_sweep(cfg, progress=False)
+  steps_per_chunk = CFG.updates_per_chunk * CFG.ppo.num_envs * CFG.ppo.n_steps
+  assert result.metrics["charts/env_steps"].shape == (2, 2, CFG.updates_per_chunk)
+  assert (result.metrics["charts/env_steps"][..., -1] == steps_per_chunk).all()
+  assert len(json.loads((tmp_path / "summary.json").read_text())) == 4
+  meta, _, _ = checkpoint.load_policy(tmp_path / "best_policy.msgpack")
+  assert meta["env_steps"] == steps_per_chunk  # the steps done, not the ones planned
+
+  chunks_run = []
+  ppo.run_sweep(dataclasses.replace(cfg, resume=True, train_seconds=0.0), progress=False,
+                on_chunk=chunks_run.append)
+  assert chunks_run == [2]
+  with np.load(tmp_path / "metrics.npz") as resumed, np.load(out_straight / "metrics.npz") as uninterrupted:
+    for key in uninterrupted.files:
+      if key != "charts/sps" and key != "label":
+        np.testing.assert_allclose(resumed[key], uninterrupted[key], atol=1e-6, rtol=0, err_msg=key)
+
+
+def test_negative_train_seconds_is_rejected(tmp_path):
+  with pytest.raises(ValueError, match="train_seconds"):
+    ppo.run_sweep(dataclasses.replace(CFG, out=tmp_path, train_seconds=-1.0), progress=False)
