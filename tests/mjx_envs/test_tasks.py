@@ -1,9 +1,12 @@
 """Every registered task under jit(vmap): a full episode per task (random and do-nothing actions),
 and scripted policies that reach each success criterion.
 
-Compiling a task's reset and step is the cost here (tens of seconds each on CPU), so the module
-compiles each once (`compiled`) for a batch of two envs and every test reuses it; a test drives the
-two envs with different policies side by side.
+Compiling a task's reset and step is the cost here, so the module compiles each once (`compiled`)
+for a batch of two envs and every test reuses it; a test drives the two envs with different policies
+side by side. The tests run on the native backend (MuJoCo's C engine inside the jitted program:
+seconds to compile on CPU, where an MJX compile takes minutes); the task code, shared by both backends,
+is the same. The full-episode test also runs the MJX backend on `MJX_TASKS` (the most cubes), and
+tests/mjx_envs/test_backends.py checks that the two backends step alike.
 """
 
 import math
@@ -26,16 +29,19 @@ THESIS_TASKS = [
 ]
 
 
+MJX_TASKS = ["object_isolation"]
+
+
 @pytest.fixture(scope="module")
 def compiled():
-  """name -> (env, jit(vmap(reset)), jit(vmap(step))), built once per task for this module."""
+  """(name, backend) -> (env, jit(vmap(reset)), jit(vmap(step))), built once per task for this module."""
   cache = {}
 
-  def get(name):
-    if name not in cache:
-      env = mjx_envs.make(name)
-      cache[name] = env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
-    return cache[name]
+  def get(name, backend="native"):
+    if (name, backend) not in cache:
+      env = mjx_envs.make(name, backend=backend)
+      cache[name, backend] = env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    return cache[name, backend]
 
   return get
 
@@ -74,13 +80,14 @@ def random_actions(seed):
   return lambda env, state, e: rng.uniform(-1.0, 1.0, env.action_size)
 
 
-@pytest.mark.parametrize("name", mjx_envs.registered())
-def test_full_episode_under_jit_vmap(name, compiled):
+@pytest.mark.parametrize("name,backend", [(n, "native") for n in mjx_envs.registered()] +
+                         [(n, "mjx") for n in MJX_TASKS])
+def test_full_episode_under_jit_vmap(name, backend, compiled):
   """Env 0 acts at random, env 1 does nothing, for a whole episode: finite observations of a fixed
   size, `success` and every reward term in the metrics, reward = sum of scaled terms, stable
   physics, and no success without acting (the episode ends by the time limit). The stepped state
   has the reset state's structure, shapes and dtypes (as `BatchedEnv`'s auto-reset needs)."""
-  env, reset, step = compiled(name)
+  env, reset, step = compiled(name, backend)
   seed = int(np.random.default_rng().integers(2**31))
   first = reset(jax.random.split(jax.random.key(seed), N_ENVS))
   assert first.obs.shape == (N_ENVS, env.observation_size)
@@ -182,7 +189,7 @@ def test_attach_holds_the_cube_in_the_hand_through_a_fast_lift(compiled):
   what it was at the grasp while a stiff controller yanks it up at > 1 m/s, and the cube drops
   once the gripper opens."""
   _, reset, _ = compiled("grasp_extraction")  # the same reset: attach only changes the step
-  env = mjx_envs.make("grasp_extraction", attach=True)
+  env = mjx_envs.make("grasp_extraction", attach=True, backend="native")
   step = jax.jit(jax.vmap(env.step))
   state = reset(jax.random.split(jax.random.key(0), N_ENVS))
   pick = scripted.PickAndCarry(env.model, carry_to=np.array([0.5, 0.1]), lift=0.3)
