@@ -94,6 +94,22 @@ def evaluate(env: mjx_envs.Env, policy: Policy, key: jax.Array, num_episodes: in
   return {k: float(v) for k, v in run(key, policy.params, policy.obs_stats).items()}
 
 
+def grid_evaluator(env: mjx_envs.Env, networks: Networks, normalize_observations: bool,
+                   num_episodes: int) -> Callable:
+  """The jitted program `(params, obs_stats, key) -> {success_rate, mean_return, mean_length}` over the
+  runs of a sweep (`params`/`obs_stats` leaves [C, S, ...], statistics [C, S]); every run sees the same
+  `num_episodes` fresh initial states, drawn from `key`. Lower and compile it ahead (`.lower(...)`) to
+  keep its compile time out of a timed run."""
+  if num_episodes < 1:
+    raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+
+  def one(params, obs_stats, key):
+    policy = Policy(networks, params, obs_stats, normalize_observations, {})
+    return episode_statistics(env, policy.act, key, num_episodes)
+
+  return jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, 0, None)), in_axes=(0, 0, None)))
+
+
 def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
                   obs_stats: normalization.RunningStats, normalize_observations: bool, key: jax.Array,
                   num_episodes: int) -> dict[str, np.ndarray]:
@@ -104,12 +120,5 @@ def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
   Returns:
     success_rate, mean_return, mean_length, each [C, S].
   """
-  if num_episodes < 1:
-    raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-
-  def one(params, obs_stats):
-    policy = Policy(networks, params, obs_stats, normalize_observations, {})
-    return episode_statistics(env, policy.act, key, num_episodes)
-
-  stats = jax.jit(jax.vmap(jax.vmap(one)))(params, obs_stats)
+  stats = grid_evaluator(env, networks, normalize_observations, num_episodes)(params, obs_stats, key)
   return {k: np.asarray(v) for k, v in stats.items()}

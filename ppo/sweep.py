@@ -18,6 +18,7 @@ result as an uninterrupted one (the program is deterministic, and its whole stat
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import itertools
@@ -34,7 +35,7 @@ import tyro
 
 import mjx_envs
 from ppo import checkpoint, plots
-from ppo.evaluate import evaluate_grid
+from ppo.evaluate import grid_evaluator
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_hparams
 from ppo.train import Trainer, make_train
 
@@ -198,7 +199,17 @@ def run_sweep(
     state = jax.device_put(state)
   else:
     state, history, chunks_done = init(keys, grid.hparams), {}, 0
-  compiled = run_chunk.lower(template, grid.hparams).compile()
+  # The training chunk and (if asked for) the evaluation compile side by side, both before training:
+  # XLA compiles off the GIL, and a time budget then covers training alone.
+  evaluator = None
+  if cfg.eval_episodes > 0:
+    evaluator = grid_evaluator(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes)
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    train_job = pool.submit(lambda: run_chunk.lower(template, grid.hparams).compile())
+    eval_job = evaluator and pool.submit(
+        lambda: evaluator.lower(template.params, template.obs_stats, jax.random.PRNGKey(EVAL_SEED)).compile())
+    compiled = train_job.result()
+    evaluator = eval_job and eval_job.result()
   compile_seconds = time.perf_counter() - start
 
   run_seconds = 0.0
@@ -224,12 +235,9 @@ def run_sweep(
         break
 
   summary = summarize(history, grid)
-  if cfg.eval_episodes > 0:
+  if evaluator is not None:
     tic = time.perf_counter()
-    stats = evaluate_grid(
-        env, trainer.networks, state.params, state.obs_stats, cfg.ppo.normalize_observations,
-        jax.random.PRNGKey(EVAL_SEED), cfg.eval_episodes,
-    )
+    stats = jax.device_get(evaluator(state.params, state.obs_stats, jax.random.PRNGKey(EVAL_SEED)))
     for entry, success, ret in zip(summary, stats["success_rate"].ravel(), stats["mean_return"].ravel()):
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic

@@ -59,10 +59,6 @@ class CurriculumConfig:
   time_budget: float = 0.0
   """Seconds for the whole curriculum (0 = unlimited); a task starts only if the previous task's
   wall-clock still fits in what is left."""
-  parallel: bool = False
-  """Train the tasks at the same time, one process each, sharing the device (on a GPU: compiles overlap
-  on the host's cores, and each process gets 1/len(tasks) of the GPU memory). Each task's row then
-  reports the wall-clock of a shared device; its command is the one-task command."""
   out: pathlib.Path = pathlib.Path("runs/curriculum")
   """Sweep output directories go here, one per task."""
   results: pathlib.Path = pathlib.Path("results")
@@ -107,57 +103,9 @@ def _row(task, cfg, result, wall, trainer_steps, device):
   }
 
 
-def _cli_args(cfg: CurriculumConfig, skip: tuple[str, ...]) -> list[str]:
-  """The flags that reproduce `cfg`'s non-default fields (except `skip`)."""
-  args = []
-  for field in dataclasses.fields(cfg):
-    value, default = getattr(cfg, field.name), field.default
-    if field.name in skip or value == default:
-      continue
-    flag = "--" + field.name.replace("_", "-")
-    if isinstance(value, bool):
-      args.append(flag if value else "--no-" + field.name.replace("_", "-"))
-    elif isinstance(value, tuple):
-      args += [flag, *map(str, value)]
-    else:
-      args += [flag, str(value)]
-  return args
-
-
-def run_parallel(cfg: CurriculumConfig) -> int:
-  """One `curriculum.py --tasks <task>` process per task, at once; returns the number that failed."""
-  import os  # pylint: disable=import-outside-toplevel
-  import subprocess  # pylint: disable=import-outside-toplevel
-
-  cfg.out.mkdir(parents=True, exist_ok=True)
-  env = dict(os.environ)
-  env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-  env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.75, 0.9 / len(cfg.tasks)):.3f}")
-  base = _cli_args(cfg, skip=("tasks", "parallel"))
-  procs = {}
-  for task in cfg.tasks:
-    log = open(cfg.out / f"{task}.log", "w")  # pylint: disable=consider-using-with
-    command = [sys.executable, __file__, "--tasks", task, *base]
-    procs[task] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log)
-    print(f"started {task}: {shlex.join(command[1:])}", flush=True)
-  failed = 0
-  for task, (proc, log) in procs.items():
-    code = proc.wait()
-    log.close()
-    failed += code != 0
-    tail = (cfg.out / f"{task}.log").read_text().strip().splitlines()[-1:] or [""]
-    print(f"{task}: exit {code}: {tail[0]}", flush=True)
-  return failed
-
-
 def main(cfg: CurriculumConfig) -> None:
   if len(set(cfg.tasks)) != len(cfg.tasks):
     raise ValueError(f"--tasks names a task twice: {cfg.tasks}")
-  if cfg.parallel and len(cfg.tasks) > 1:
-    if cfg.time_budget:
-      raise ValueError("--time-budget applies to tasks run one after another; with --parallel use "
-                       "--train-seconds")
-    sys.exit(1 if run_parallel(cfg) else 0)
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
