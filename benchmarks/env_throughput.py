@@ -497,6 +497,7 @@ def write_json(path, payload):
     with os.fdopen(fd, "w") as f:
       json.dump(payload, f, indent=1)
       f.write("\n")
+    os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
     os.replace(tmp, path)
   except BaseException:
     os.unlink(tmp)
