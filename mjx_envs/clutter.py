@@ -1,0 +1,169 @@
+"""Clutter scenes for the kernel learner (Boularias et al. 2015, §8): the paper's box-and-pipe
+layout and random piles, built on the Panda scene of `assets/panda.xml`.
+
+Every movable object is a free body named `obj<i>` with one geom `obj<i>_geom`; fixed obstacles
+are geoms `wall<i>` of the world body. `ClutterScene` keeps the ids a task needs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+
+from mjx_envs import panda
+
+# Where removed (successfully grasped) objects are parked: far off the table, out of view.
+PARK = np.array([0.0, 3.0, 0.2])
+
+
+@dataclasses.dataclass(frozen=True)
+class Shape:
+  """A rigid object: MuJoCo geom `kind` ('box', 'cylinder', 'ellipsoid') with MuJoCo `size`."""
+
+  kind: str
+  size: tuple[float, ...]
+  pos: tuple[float, float, float]
+  quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+  mass: float = 0.2
+  rgba: tuple[float, float, float, float] = panda.YELLOW
+  friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
+
+
+@dataclasses.dataclass
+class ClutterScene:
+  """A compiled clutter scene and its ids.
+
+  Attributes:
+    model: the MjModel.
+    objects: the movable Shapes (body `obj<i>`), in order.
+    walls: the fixed Shapes (geom `wall<i>` of the world body).
+    object_bodies, object_geoms, object_qpos: [n] body ids, geom ids, qpos address of each free
+      joint.
+    robot_bodies: ids of the Panda's bodies (excluded from the depth camera: between actions the
+      arm stands out of the view, see `primitives`).
+  """
+
+  model: mujoco.MjModel
+  objects: tuple[Shape, ...]
+  walls: tuple[Shape, ...]
+  object_bodies: np.ndarray
+  object_geoms: np.ndarray
+  object_qpos: np.ndarray
+  robot_bodies: tuple[int, ...]
+
+  def initial_qpos(self) -> np.ndarray:
+    """qpos with the arm at home, fingers open, objects at their specified poses."""
+    q = self.model.qpos0.copy()
+    q[:7] = panda.HOME_QPOS
+    q[7:9] = panda.FINGER_OPEN
+    for adr, shape in zip(self.object_qpos, self.objects):
+      q[adr:adr + 3] = shape.pos
+      q[adr + 3:adr + 7] = shape.quat
+    return q
+
+
+def _attrs(shape: Shape) -> dict[str, str]:
+  return dict(type=shape.kind, size=" ".join(map(repr, shape.size)),
+              rgba=" ".join(map(str, shape.rgba)), friction=" ".join(map(str, shape.friction)),
+              solref="0.01 1", solimp="0.95 0.99 0.001")
+
+
+def build(objects: tuple[Shape, ...], walls: tuple[Shape, ...] = (),
+          timestep: float | None = None) -> ClutterScene:
+  """The Panda's table with free `objects` and fixed `walls`."""
+  for s in objects + walls:
+    if s.kind not in ("box", "cylinder", "ellipsoid"):
+      raise ValueError(f"shape kind must be box, cylinder or ellipsoid, got {s.kind!r}")
+  root = ET.fromstring(panda.robot_xml())
+  if timestep is not None:
+    root.find("option").set("timestep", repr(float(timestep)))
+  world = root.find("worldbody")
+  contact_all = str(panda.TABLE_BIT | panda.ROBOT_BIT | panda.OBJECT_BIT | panda.UPPER_ARM_BIT)
+  for i, s in enumerate(walls):
+    ET.SubElement(world, "geom", name=f"wall{i}", pos=" ".join(map(str, s.pos)),
+                  quat=" ".join(map(str, s.quat)), contype=str(panda.OBJECT_BIT),
+                  conaffinity=contact_all, condim="3", **_attrs(s))
+  for i, s in enumerate(objects):
+    body = ET.SubElement(world, "body", name=f"obj{i}", pos=" ".join(map(str, s.pos)),
+                         quat=" ".join(map(str, s.quat)))
+    ET.SubElement(body, "freejoint", name=f"obj{i}_joint")
+    # condim 6: torsional and rolling friction, so that a pushed pipe rolls to a stop.
+    ET.SubElement(body, "geom", name=f"obj{i}_geom", mass=str(s.mass), condim="6",
+                  contype=str(panda.OBJECT_BIT), conaffinity=contact_all, **_attrs(s))
+  model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+  name = lambda t, n: mujoco.mj_name2id(model, t, n)
+  bodies = np.array([name(mujoco.mjtObj.mjOBJ_BODY, f"obj{i}") for i in range(len(objects))], int)
+  geoms = np.array([name(mujoco.mjtObj.mjOBJ_GEOM, f"obj{i}_geom") for i in range(len(objects))],
+                   int)
+  qadr = np.array([model.jnt_qposadr[name(mujoco.mjtObj.mjOBJ_JOINT, f"obj{i}_joint")]
+                   for i in range(len(objects))], int)
+  robot = tuple(b for b in range(1, model.nbody) if not model.body(b).name.startswith("obj"))
+  return ClutterScene(model, tuple(objects), tuple(walls), bodies, geoms, qadr, robot)
+
+
+# The paper's experiment (§8), rebuilt for a Panda: a box and a heavy pipe touching, between side
+# walls and in front of a back wall. The box (12 cm wide) and the pipe (12 cm long) are wider than
+# the hand opens (8 cm), so each can be grasped only with the fingers closing along x; each then
+# blocks the other's fingers. The side walls leave 8 mm gaps, too narrow for the fingers, so no push
+# along y is possible, and nothing fits between box and pipe. The one useful push is the box forward
+# (+x) from the 4 cm gap behind it, which rolls the pipe away: then both are free.
+BOX_CENTER_X = 0.50
+PIPE_RADIUS = 0.03
+HALF_WIDTH = 0.06
+SIDE_GAP = 0.008
+BACK_GAP = 0.04
+WALL_HEIGHT = 0.04
+
+
+def paper_scene(timestep: float | None = None) -> ClutterScene:
+  """The box and the heavy pipe of Boularias §8 among fixed walls (see the comment above)."""
+  bx = BOX_CENTER_X
+  pipe_x = bx + 0.025 + PIPE_RADIUS
+  box = Shape("box", (0.025, HALF_WIDTH, 0.03), (bx, 0.0, 0.03), mass=0.4, rgba=panda.RED)
+  # A cylinder's axis is its local z; rotate it onto y.
+  pipe = Shape("cylinder", (PIPE_RADIUS, HALF_WIDTH), (pipe_x, 0.0, PIPE_RADIUS),
+               quat=(0.7071068, 0.7071068, 0.0, 0.0), mass=1.5, rgba=(0.6, 0.6, 0.65, 1.0),
+               friction=(1.0, 0.005, 0.002))
+  h = WALL_HEIGHT / 2
+  side_y = HALF_WIDTH + SIDE_GAP + 0.01
+  length = 0.16
+  side_x = bx - 0.025 - BACK_GAP + length - 0.02
+  walls = (
+      Shape("box", (0.01, HALF_WIDTH, h), (bx - 0.025 - BACK_GAP - 0.01, 0.0, h), rgba=panda.GREEN),
+      Shape("box", (length, 0.01, h), (side_x, -side_y, h), rgba=panda.GREEN),
+      Shape("box", (length, 0.01, h), (side_x, side_y, h), rgba=panda.GREEN),
+  )
+  return build((box, pipe), walls, timestep)
+
+
+def random_pile(rng: np.random.Generator, num_objects: int = 6, center=(0.5, 0.0),
+                spread: float = 0.1, settle_steps: int = 400) -> tuple[ClutterScene, np.ndarray]:
+  """A pile of `num_objects` random boxes, lying cylinders and ellipsoids dropped around `center`
+  and left to settle. Returns the scene and the settled qpos."""
+  shapes = []
+  for i in range(num_objects):
+    kind = rng.choice(["box", "cylinder", "ellipsoid"])
+    if kind == "box":
+      size = tuple(rng.uniform(0.015, 0.035, 3))
+    elif kind == "cylinder":
+      size = (rng.uniform(0.015, 0.03), rng.uniform(0.03, 0.05))
+    else:
+      size = tuple(rng.uniform(0.015, 0.035, 3))
+    xy = np.asarray(center) + rng.uniform(-spread, spread, 2)
+    axis = rng.normal(size=3)
+    angle = rng.uniform(0, np.pi)
+    quat = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis / np.linalg.norm(axis)])
+    rgba = tuple(rng.uniform(0.2, 1.0, 3)) + (1.0,)
+    shapes.append(Shape(str(kind), tuple(float(s) for s in size),
+                        (float(xy[0]), float(xy[1]), 0.05 + 0.07 * i), tuple(quat), rgba=rgba))
+  scene = build(tuple(shapes))
+  data = mujoco.MjData(scene.model)
+  data.qpos[:] = scene.initial_qpos()
+  data.ctrl[:7] = 0.0
+  data.ctrl[7:9] = panda.FINGER_OPEN
+  for _ in range(settle_steps):
+    mujoco.mj_step(scene.model, data)
+  return scene, data.qpos.copy()
