@@ -1,0 +1,56 @@
+"""Grasp and push primitives on the native MuJoCo Panda (mjx_envs.primitives)."""
+
+import numpy as np
+import pytest
+
+from mjx_envs import clutter, panda, primitives as pr
+
+
+@pytest.fixture(scope="module")
+def free_box():
+  half = 0.025
+  box = clutter.Shape("box", (half, half, half), (0.5, 0.05, half), mass=0.2)
+  return pr.Executor(clutter.build((box,)))
+
+
+def test_scripted_grasp_of_a_free_box_earns_reward_1(free_box):
+  rng = np.random.default_rng()
+  ex = free_box
+  ex.reset()
+  q = ex.data.qpos.copy()
+  xy = np.array([0.45, -0.1]) + rng.uniform(0, 0.1, 2)
+  q[ex.scene.object_qpos[0]:ex.scene.object_qpos[0] + 2] = xy
+  ex.reset(q)
+  assert ex.grasp(pr.Grasp((xy[0], xy[1], 0.05), rng.uniform(0, np.pi / 2))) == 1.0
+  assert ex.removed[0]
+  # a grasp of empty table beside where the box was earns 0
+  ex.reset(q)
+  assert ex.grasp(pr.Grasp((xy[0], xy[1] + 0.12, 0.0), 0.0)) == 0.0
+
+
+def test_paper_scene_needs_the_push_of_the_box():
+  ex = pr.Executor(clutter.paper_scene())
+  ex.reset()
+  box, pipe = ex.object_positions()[:, :2]
+  assert ex.grasp(pr.Grasp((*box, 0.06), 0.0)) == 0.0   # blocked by the pipe
+  ex.reset()
+  assert ex.grasp(pr.Grasp((*pipe, 0.06), 0.0)) == 0.0  # blocked by the box
+  ex.reset()
+  ex.push(pr.Push((*box, 0.06), 0.0, 0.025))
+  moved = ex.object_positions()
+  assert moved[1, 0] - pipe[0] > 0.05                   # the pipe rolled forward
+  assert ex.grasp(pr.Grasp((*moved[1, :2], 0.06), 0.0)) == 1.0
+  assert ex.grasp(pr.Grasp((*moved[0, :2], 0.06), 0.0)) == 1.0
+  assert ex.removed.all()
+
+
+def test_state_round_trip(free_box):
+  ex = free_box
+  ex.reset()
+  ex.push(pr.Push((0.5, 0.05, 0.05), 0.3, 0.025))
+  state = ex.state()
+  qpos = ex.data.qpos.copy()
+  ex.reset()
+  ex.set_state(state)
+  np.testing.assert_array_equal(ex.data.qpos, qpos)
+  np.testing.assert_array_equal(ex.state(), state)
