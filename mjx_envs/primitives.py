@@ -31,6 +31,8 @@ PUSH_DISTANCE = 0.10  # [m]
 LIFT = 0.15  # [m]
 LIFTED = 0.08  # [m] rise of an object that counts as lifted
 PAD_HALF_DEPTH = 0.0085  # closed pads' half thickness along the pushing direction
+_STATE_SPEC = (mujoco.mjtState.mjSTATE_FULLPHYSICS.value | mujoco.mjtState.mjSTATE_WARMSTART.value
+               | mujoco.mjtState.mjSTATE_CTRL.value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,19 +76,19 @@ class Executor:
     self.home_arm()
 
   def state(self) -> np.ndarray:
-    """Everything needed to continue: qpos, qvel, act and the removed flags."""
-    d = self.data
-    return np.concatenate([d.qpos, d.qvel, d.act, self.removed.astype(float)])
+    """Everything needed to continue bit-identically: MuJoCo's full physics state with the
+    solver's warm start and the controls (mj_getState), then the removed flags."""
+    spec = _STATE_SPEC
+    out = np.empty(mujoco.mj_stateSize(self.model, spec))
+    mujoco.mj_getState(self.model, self.data, out, spec)
+    return np.concatenate([out, self.removed.astype(float)])
 
   def set_state(self, state: np.ndarray) -> None:
-    m, d = self.model, self.data
-    nq, nv, na = m.nq, m.nv, m.na
-    mujoco.mj_resetData(m, d)
-    d.qpos[:], d.qvel[:], d.act[:] = state[:nq], state[nq:nq + nv], state[nq + nv:nq + nv + na]
-    self.removed[:] = state[nq + nv + na:] > 0.5
-    d.ctrl[:7] = 0.0
-    d.ctrl[7:9] = panda.FINGER_OPEN
-    mujoco.mj_forward(m, d)
+    n = mujoco.mj_stateSize(self.model, _STATE_SPEC)
+    mujoco.mj_resetData(self.model, self.data)
+    mujoco.mj_setState(self.model, self.data, np.asarray(state[:n], float), _STATE_SPEC)
+    self.removed[:] = state[n:] > 0.5
+    mujoco.mj_forward(self.model, self.data)
 
   def home_arm(self, settle_steps: int = 100) -> None:
     """Puts the arm at home (fingers open), then lets the objects settle."""
