@@ -113,7 +113,7 @@ def build(objects: tuple[Shape, ...], walls: tuple[Shape, ...] = (),
 BOX_CENTER_X = 0.50
 PIPE_RADIUS = 0.03
 HALF_WIDTH = 0.06
-SIDE_GAP = 0.008
+SIDE_GAP = 0.012
 BACK_GAP = 0.04
 WALL_HEIGHT = 0.04
 

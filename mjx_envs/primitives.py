@@ -9,8 +9,9 @@ something (touch sensor > 1 N) or the TCP stops making progress. Between actions
 back kinematically at its home pose, out of the camera's way (the paper's trajectory planning and
 the time spent moving are outside the experiment).
 
-  grasp: above the contact point with the fingers open to the opening, guarded descent to 3 cm
-    below the object's top (at least 1.2 cm above the table), close, lift 15 cm. Reward 1 iff an
+  grasp: above the contact point with the fingers open to the opening (to 2 mm), guarded descent
+    to 3 cm below the object's top (at least 1.2 cm above the table); if the descent is blocked
+    more than 1 cm above that depth the grasp is abandoned, else close and lift 15 cm. Reward 1 iff an
     object rose by more than 8 cm; a lifted object is then removed (parked off the table).
   push: fingers closed, above the point behind the object (opposite the pushing direction),
     guarded descent to half the object's height; if blocked, the push is abandoned. Otherwise the
@@ -30,6 +31,11 @@ CONTROL_SUBSTEPS = 10
 PUSH_DISTANCE = 0.10  # [m]
 LIFT = 0.15  # [m]
 LIFTED = 0.08  # [m] rise of an object that counts as lifted
+# [m] a grasp whose guarded descent stops this far above its goal depth is abandoned: a finger
+# landed on the object or a neighbour, and closing there would pinch a few mm of an edge, which
+# MuJoCo's soft contacts can lift but a real hand would not (Boularias §8: neither object can be
+# grasped until one is pushed away).
+BLOCKED_ABOVE = 0.01
 PAD_HALF_DEPTH = 0.0085  # closed pads' half thickness along the pushing direction
 _STATE_SPEC = (mujoco.mjtState.mjSTATE_FULLPHYSICS.value | mujoco.mjtState.mjSTATE_WARMSTART.value
                | mujoco.mjtState.mjSTATE_CTRL.value)
@@ -150,9 +156,13 @@ class Executor:
     yaw = g.closing_angle - np.pi / 2  # at yaw 0 the fingers close along world y
     finger = float(np.clip(g.opening / 2, 0.0, panda.FINGER_OPEN))
     start = self.object_positions()
-    self._move(np.array([x, y, top + 0.10]), yaw, finger, 60, tol=0.01)
+    self._move(np.array([x, y, top + 0.10]), yaw, finger, 80, tol=0.002)
     goal = np.array([x, y, max(0.012, top - 0.03)])
-    self._move(goal, yaw, finger, 60, tol=0.005, guarded=True)
+    self._move(goal, yaw, finger, 60, tol=0.002, guarded=True)
+    if self._tcp()[2] > goal[2] + BLOCKED_ABOVE:  # a finger landed on something: abandon
+      self._move(self._tcp() + [0, 0, 0.1], yaw, finger, 20, tol=0.01)
+      self.home_arm()
+      return 0.0
     self._hold(yaw, 0.0, 15)
     tcp = self._tcp()
     self._move(tcp + [0, 0, LIFT], yaw, 0.0, 40, tol=0.01)

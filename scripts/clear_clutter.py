@@ -75,11 +75,16 @@ def candidates(grid, seg, rng):
   for m in np.where(seg.object_valid)[0]:
     mine = pts[seg.labels == m]
     axis = np.arctan2(seg.object_axis[m, 1], seg.object_axis[m, 0])
-    length = np.ptp(mine @ seg.object_axis[m]) if len(mine) else 0.0
-    if seg.object_height[m] < MIN_HEIGHT or length > MAX_LENGTH:
+    frame = np.array([seg.object_axis[m], [-seg.object_axis[m, 1], seg.object_axis[m, 0]]])
+    lo, hi = (mine @ frame.T).min(0), (mine @ frame.T).max(0)
+    if seg.object_height[m] < MIN_HEIGHT or hi[0] - lo[0] > MAX_LENGTH:
       continue
+    # The contact point (§4: the object's centre from segmentation) is the middle of the object's
+    # extent in its principal frame, not the centroid of its visible points: the camera sees more
+    # of a cylinder's near side, which pulls the centroid up to 5 mm toward it, more than a
+    # centred grasp of the 6 cm pipe with the 8 cm opening tolerates (about 2 mm).
     top = float(seg.object_height[m])
-    point = (float(centers[m, 0]), float(centers[m, 1]), top)
+    point = (*((lo + hi) / 2 @ frame).astype(float), top)
     for k in range(2):
       a = axis + k * np.pi / 2
       actions.append(pr.Grasp(point, a))
@@ -88,7 +93,7 @@ def candidates(grid, seg, rng):
     for k in range(4):
       a = axis + k * np.pi / 2
       u = np.array([np.cos(a), np.sin(a)])
-      reach = float(np.max(-(mine - centers[m, :2]) @ u))
+      reach = float(np.max(-(mine - np.asarray(point[:2])) @ u))
       actions.append(pr.Push(point, a, reach))
       feats.append(ft.pad(ft.push_features(pts, heights, centers[:, :2] * seg.object_valid[:, None]
                                            + 1e3 * ~seg.object_valid[:, None], m, a)))

@@ -19,12 +19,21 @@ def ucb_scores_impl(q, counts, t, alpha, mask):
   return jnp.where(mask, scores, -jnp.inf)
 
 
+# Scores within this relative distance of the best count as tied (float32 round-off of q).
+_TIE_TOL = 1e-6
+
+
 def ucb_choose_impl(key, scores):
   # §6: "The executed action is randomly selected from the set of the completely new actions,
-  # whenever such actions are encountered" -- uniformly; otherwise the UCB maximiser.
+  # whenever such actions are encountered" -- uniformly; otherwise the UCB maximiser, uniformly
+  # among tied maximisers. Ties are the rule, not the exception, early on: before the first reward
+  # every Q is 0 and a wide kernel gives every candidate of a type the same count, so a plain
+  # argmax would always pick the first-listed object (Boularias' paper is silent on ties).
   new = jnp.isposinf(scores)
-  random_new = jax.random.categorical(key, jnp.where(new, 0.0, -jnp.inf))
-  return jnp.where(jnp.any(new), random_new, jnp.argmax(scores)).astype(jnp.int32)
+  finite_best = jnp.max(jnp.where(jnp.isfinite(scores), scores, -jnp.inf))
+  tied = jnp.isfinite(scores) & (scores >= finite_best - _TIE_TOL * (1.0 + jnp.abs(finite_best)))
+  pick = jnp.where(jnp.any(new), new, tied)
+  return jax.random.categorical(key, jnp.where(pick, 0.0, -jnp.inf)).astype(jnp.int32)
 
 
 _ucb_scores = jax.jit(ucb_scores_impl)
@@ -65,7 +74,7 @@ def ucb_scores(q, counts, t, alpha=0.1, mask=None):
 
 def ucb_choose(key, scores):
   """Index of the action to execute given `ucb_scores` [K]: uniform among the completely new
-  actions (score +inf) if there are any, else the arg-max."""
+  actions (score +inf) if there are any, else uniform among the arg-maxes (ties within 1e-6)."""
   if np.ndim(scores) != 1 or np.shape(scores)[0] == 0:
     raise ValueError(f"scores must have shape [K] with K >= 1, got {list(np.shape(scores))}.")
   if checks.is_concrete(scores) and np.all(np.isneginf(np.asarray(scores))):

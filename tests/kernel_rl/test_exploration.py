@@ -58,3 +58,17 @@ def test_ucb_bad_input(kwargs, message):
 def test_ucb_choose_needs_a_valid_action():
   with pytest.raises(ValueError, match="no valid candidate"):
     kr.ucb_choose(jax.random.key(0), np.full(3, -np.inf))
+
+
+def test_tied_maximisers_are_chosen_uniformly(rng):
+  k = 7
+  q = rng.random(k).astype(np.float32) * 0.1
+  counts = np.full(k, 3.0, np.float32)
+  tied = rng.choice(k, 3, replace=False)
+  q[tied] = 0.5  # the same score up to the bonus, which is equal for equal counts
+  scores = kr.ucb_scores(q, counts, 20, 0.1)
+  choices = np.array([int(kr.ucb_choose(key, scores))
+                      for key in jax.random.split(jax.random.key(int(rng.integers(1 << 30))), 600)])
+  assert set(choices) == set(tied.tolist())
+  for i in tied:  # uniform: each about 1/3, 5 sigma is ~0.1
+    assert abs(np.mean(choices == i) - 1 / 3) < 0.1
