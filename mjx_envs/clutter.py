@@ -107,15 +107,24 @@ def build(objects: tuple[Shape, ...], walls: tuple[Shape, ...] = (),
 # The paper's experiment (§8), rebuilt for a Panda: a box and a heavy pipe touching, between side
 # walls and in front of a back wall. The box (12 cm wide) and the pipe (12 cm long) are wider than
 # the hand opens (8 cm), so each can be grasped only with the fingers closing along x; each then
-# blocks the other's fingers. The side walls leave 8 mm gaps, too narrow for the fingers, so no push
-# along y is possible, and nothing fits between box and pipe. The one useful push is the box forward
-# (+x) from the 4 cm gap behind it, which rolls the pipe away: then both are free.
+# blocks the other's fingers. The side walls leave 12 mm gaps, too narrow for the fingers, so no
+# push along y is possible, and nothing fits between box and pipe (8 mm gaps were narrower than the
+# camera's 5 mm pixels can reliably separate: the pipe merged with a side wall). The one useful push
+# is the box forward (+x) from the 4 cm gap behind it, which rolls the pipe away: then both are
+# free. A front wall closes the corridor.
 BOX_CENTER_X = 0.50
 PIPE_RADIUS = 0.03
 HALF_WIDTH = 0.06
 SIDE_GAP = 0.012
 BACK_GAP = 0.04
+# Taller than the paper's obstacles (which its 3 cm height threshold ignored, §8): with 2.5 cm
+# walls a sideways push slid the pipe over a side wall. The back wall (12 cm long) is therefore a
+# candidate object; the longer walls are left out by the candidates' 15 cm length limit.
 WALL_HEIGHT = 0.04
+# Inner face of the front wall that closes the corridor: the pipe rolled by the box push stops
+# before it (near 0.7 m), and a pushed object cannot leave the workspace and the camera's view
+# (without it a push rolled the pipe out of view and the rest of the run had nothing to act on).
+FRONT_X = 0.78
 
 
 def paper_scene(timestep: float | None = None) -> ClutterScene:
@@ -129,12 +138,14 @@ def paper_scene(timestep: float | None = None) -> ClutterScene:
                friction=(1.0, 0.005, 0.002))
   h = WALL_HEIGHT / 2
   side_y = HALF_WIDTH + SIDE_GAP + 0.01
-  length = 0.16
-  side_x = bx - 0.025 - BACK_GAP + length - 0.02
+  back_x = bx - 0.025 - BACK_GAP - 0.01
+  front_x = FRONT_X + 0.01
+  side_x, side_half = (back_x + front_x) / 2, (front_x - back_x) / 2 + 0.01
   walls = (
-      Shape("box", (0.01, HALF_WIDTH, h), (bx - 0.025 - BACK_GAP - 0.01, 0.0, h), rgba=panda.GREEN),
-      Shape("box", (length, 0.01, h), (side_x, -side_y, h), rgba=panda.GREEN),
-      Shape("box", (length, 0.01, h), (side_x, side_y, h), rgba=panda.GREEN),
+      Shape("box", (0.01, HALF_WIDTH, h), (back_x, 0.0, h), rgba=panda.GREEN),
+      Shape("box", (side_half, 0.01, h), (side_x, -side_y, h), rgba=panda.GREEN),
+      Shape("box", (side_half, 0.01, h), (side_x, side_y, h), rgba=panda.GREEN),
+      Shape("box", (0.01, side_y + 0.01, h), (front_x, 0.0, h), rgba=panda.GREEN),
   )
   return build((box, pipe), walls, timestep)
 

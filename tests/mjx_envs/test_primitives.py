@@ -21,7 +21,10 @@ def test_scripted_grasp_of_a_free_box_earns_reward_1(free_box):
   xy = np.array([0.45, -0.1]) + rng.uniform(0, 0.1, 2)
   q[ex.scene.object_qpos[0]:ex.scene.object_qpos[0] + 2] = xy
   ex.reset(q)
-  assert ex.grasp(pr.Grasp((xy[0], xy[1], 0.05), rng.uniform(0, np.pi / 2))) == 1.0
+  # closing within 15 deg of a face normal: near the diagonal the 5 cm cube (7 cm across) leaves
+  # the open fingers no room, a finger lands on a corner and the grasp is abandoned
+  angle = rng.uniform(-np.pi / 12, np.pi / 12) + rng.integers(2) * np.pi / 2
+  assert ex.grasp(pr.Grasp((xy[0], xy[1], 0.05), angle)) == 1.0
   assert ex.removed[0]
   # a grasp of empty table beside where the box was earns 0
   ex.reset(q)
