@@ -24,6 +24,7 @@ process 0 alone writes the files.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import itertools
@@ -48,7 +49,7 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
-LAUNCH_FIELDS = ("out", "devices")  # may differ when a run is resumed
+LAUNCH_FIELDS = ("out", "devices", "train_seconds")  # how to run, not what: may differ on resume
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +79,9 @@ class SweepConfig:
   adds `eval_success_rate` / `eval_return` to summary.json."""
   resume: bool = False
   """Continue the run in `out` from its last checkpoint (starts afresh where there is none)."""
+  train_seconds: float = 0.0
+  """Wall-clock budget for training (0 = none): after the chunk that crosses it, training stops short
+  of `total_steps`; the metrics, summary and evaluation then cover the steps actually done."""
   devices: int = 0
   """Devices to spread the runs over: 0 = every visible device (of every process under jax.distributed),
   N = the first N; a run count they do not divide is padded with repeated runs whose outputs are dropped.
@@ -129,6 +133,8 @@ def build_grid(cfg: SweepConfig) -> Grid:
     raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
   if cfg.eval_episodes < 0:
     raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes}")
+  if cfg.train_seconds < 0:
+    raise ValueError(f"train_seconds must be >= 0, got {cfg.train_seconds}")
   fixed = {
       "gamma": cfg.gamma,
       "gae_lambda": cfg.gae_lambda,
@@ -217,7 +223,19 @@ def run_sweep(
     state = layout.shard(_runs(host_state))
   else:
     state, history, chunks_done = init(layout.shard(keys), hparams), {}, 0
-  compiled = run_chunk.lower(state, hparams).compile()
+  # The training chunk and (if asked for) the evaluation compile side by side, both before training:
+  # XLA compiles off the GIL, and a time budget then covers training alone.
+  evaluate = eval_keys = None
+  if cfg.eval_episodes > 0:
+    evaluate = sharding.parallel(
+        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
+    )
+    eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
+    eval_job = evaluate and pool.submit(lambda: evaluate.lower(state.params, state.obs_stats, eval_keys).compile())
+    compiled = train_job.result()
+    evaluate = eval_job and eval_job.result()
   compile_seconds = time.perf_counter() - start
 
   run_seconds = 0.0
@@ -239,21 +257,21 @@ def run_sweep(
       bar.advance(run_steps * math.prod(shape), seconds, metrics)
       if on_chunk is not None:
         on_chunk(chunk + 1)
+      if cfg.train_seconds and run_seconds >= cfg.train_seconds and chunk + 1 < trainer.num_chunks:
+        print(f"{cfg.task}: train_seconds={cfg.train_seconds:g} reached after {chunk + 1} of "
+              f"{trainer.num_chunks} chunks; stopping early", flush=True)
+        break
 
   summary = summarize(history, grid)
-  if cfg.eval_episodes > 0:
+  if evaluate is not None:
     tic = time.perf_counter()
-    evaluate = sharding.parallel(
-        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
-    )
-    eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
     stats = layout.gather(evaluate(state.params, state.obs_stats, eval_keys))
     for entry, success, ret in zip(summary, stats["success_rate"], stats["mean_return"]):
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
   if writer:
     checkpoint.write_json(out / "summary.json", summary)
-    _save_best_policy(out / "best_policy.msgpack", host_state, summary, grid, cfg, trainer, env, task_options)
+    _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, env, task_options)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
 
@@ -353,7 +371,7 @@ def _with_axes(history: dict[str, np.ndarray], grid: Grid) -> dict[str, np.ndarr
   return {**history, **axes, "seed": np.array(grid.seeds), "label": np.array(grid.labels)}
 
 
-def _save_best_policy(path, state, summary, grid, cfg, trainer, env, task_options) -> None:
+def _save_best_policy(path, state, history, summary, grid, cfg, env, task_options) -> None:
   """Saves the run with the highest final success rate (ties: highest final return)."""
   missing_last = lambda x: -math.inf if x is None else x  # None: no episode finished in the window
   rank = lambda e: (missing_last(e["final_success_rate"]), missing_last(e["final_return"]))
@@ -368,7 +386,7 @@ def _save_best_policy(path, state, summary, grid, cfg, trainer, env, task_option
       "hidden_sizes": list(cfg.ppo.hidden_sizes),
       "activation": cfg.ppo.activation,
       "normalize_observations": cfg.ppo.normalize_observations,
-      "env_steps": trainer.total_steps,
+      "env_steps": int(history["charts/env_steps"][c, s, -1]),  # the steps done (see train_seconds)
       **summary[best],
   }
   checkpoint.save_policy(path, pick(state.params), pick(state.obs_stats), meta)

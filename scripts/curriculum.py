@@ -53,6 +53,9 @@ class CurriculumConfig:
   """Fresh episodes for each run's deterministic evaluation."""
   task_options: str = "{}"
   """JSON object of task config overrides applied to every task."""
+  train_seconds: float = 0.0
+  """Training wall-clock budget per task (0 = none): a task's training stops after the chunk that crosses
+  it, and its row reports the env steps actually done (see `SweepConfig.train_seconds`)."""
   time_budget: float = 0.0
   """Seconds for the whole curriculum (0 = unlimited); a task starts only if the previous task's
   wall-clock still fits in what is left."""
@@ -86,6 +89,9 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "best": best,
       "configs": per_config,
       "env_steps_per_run": trainer_steps,
+      "env_steps_planned_per_run": cfg.total_steps,
+      "num_envs_per_run": cfg.num_envs,
+      "task_options": json.loads(cfg.task_options),
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,
@@ -93,11 +99,13 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "train_s": result.run_seconds,
       "env_steps_per_s": trainer_steps * runs / result.run_seconds,
       "eval_episodes": cfg.eval_episodes,
-      "command": "python scripts/curriculum.py " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+      "command": "python scripts/curriculum.py " + shlex.join(sys.argv[1:]),
   }
 
 
 def main(cfg: CurriculumConfig) -> None:
+  if len(set(cfg.tasks)) != len(cfg.tasks):
+    raise ValueError(f"--tasks names a task twice: {cfg.tasks}")
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
@@ -119,7 +127,7 @@ def main(cfg: CurriculumConfig) -> None:
         task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
         learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
         updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
-        eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale,
+        eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
         ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
                           n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches),
     )
