@@ -8,6 +8,7 @@ with repeated runs whose outputs are dropped when the device count does not divi
     config.json          the sweep's settings, the derived schedule and the grid
     checkpoint.npz       the whole gridded train state + metrics so far (what `resume` continues from)
     metrics.npz          per metric [C, S, U] arrays, with the grid's axes (ent_coef [C], seed [S], ...)
+    tensorboard/         TensorBoard event files, one run per configuration x seed (`ppo.event_log`)
 and at the end:
     summary.json         one entry per run: ent_coef, clip_range, learning_rate, seed, final_success_rate,
                          final_return
@@ -40,7 +41,7 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, plots, sharding
+from ppo import checkpoint, event_log, plots, sharding
 from ppo.evaluate import run_statistics
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_hparams
 from ppo.train import Trainer, make_train
@@ -49,7 +50,7 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
-LAUNCH_FIELDS = ("out", "devices", "train_seconds")  # how to run, not what: may differ on resume
+LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard")  # how to run, not what: may differ on resume
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +87,8 @@ class SweepConfig:
   """Devices to spread the runs over: 0 = every visible device (of every process under jax.distributed),
   N = the first N; a run count they do not divide is padded with repeated runs whose outputs are dropped.
   On CPU, scripts/sweep.py --devices N makes N host devices (0: as XLA_FLAGS says, 1 by default)."""
+  tensorboard: bool = True
+  """Also write TensorBoard event files of every run to `out`/tensorboard after every chunk."""
   task_options: str = "{}"
   """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
@@ -240,27 +243,37 @@ def run_sweep(
 
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
-  with _Progress(progress and writer, trainer.total_steps * math.prod(shape),
-                 chunks_done * run_steps * math.prod(shape)) as bar:
-    for chunk in range(chunks_done, trainer.num_chunks):
-      tic = time.perf_counter()
-      state, metrics = compiled(state, hparams)
-      metrics = _grid_shaped(layout.gather(metrics), shape)
-      seconds = time.perf_counter() - tic
-      run_seconds += seconds
-      metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
-      history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
-      host_state = _grid_shaped(layout.gather(state), shape)
-      if writer:
-        checkpoint.save_checkpoint(out / "checkpoint.npz", host_state, history, chunk + 1)
-        checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
-      bar.advance(run_steps * math.prod(shape), seconds, metrics)
-      if on_chunk is not None:
-        on_chunk(chunk + 1)
-      if cfg.train_seconds and run_seconds >= cfg.train_seconds and chunk + 1 < trainer.num_chunks:
-        print(f"{cfg.task}: train_seconds={cfg.train_seconds:g} reached after {chunk + 1} of "
-              f"{trainer.num_chunks} chunks; stopping early", flush=True)
-        break
+  events = None
+  if cfg.tensorboard and writer:
+    purge = chunks_done * run_steps + 1 if resuming else None
+    events = event_log.SweepEventLog(out, grid.labels, grid.seeds, chunks_done, purge_step=purge)
+  try:
+    with _Progress(progress and writer, trainer.total_steps * math.prod(shape),
+                   chunks_done * run_steps * math.prod(shape)) as bar:
+      for chunk in range(chunks_done, trainer.num_chunks):
+        tic = time.perf_counter()
+        state, metrics = compiled(state, hparams)
+        metrics = _grid_shaped(layout.gather(metrics), shape)
+        seconds = time.perf_counter() - tic
+        run_seconds += seconds
+        metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
+        history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
+        host_state = _grid_shaped(layout.gather(state), shape)
+        if writer:
+          checkpoint.save_checkpoint(out / "checkpoint.npz", host_state, history, chunk + 1)
+          checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
+        if events is not None:
+          events.write(metrics)
+        bar.advance(run_steps * math.prod(shape), seconds, metrics)
+        if on_chunk is not None:
+          on_chunk(chunk + 1)
+        if cfg.train_seconds and run_seconds >= cfg.train_seconds and chunk + 1 < trainer.num_chunks:
+          print(f"{cfg.task}: train_seconds={cfg.train_seconds:g} reached after {chunk + 1} of "
+                f"{trainer.num_chunks} chunks; stopping early", flush=True)
+          break
+  finally:
+    if events is not None:
+      events.close()
 
   summary = summarize(history, grid)
   if evaluate is not None:
