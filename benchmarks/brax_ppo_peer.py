@@ -8,9 +8,9 @@ training, evaluation excluded) per evaluation interval, and the time to the firs
 (compilation plus the first evaluation). Compare with `benchmarks/ppo_throughput.py` run on the same
 machine in the same call.
 
-Brax 0.14.2's trainer calls `jax.device_put_replicated`, which JAX 0.11 removed. On such a JAX this
-script (and only this script: the package never does) installs a stand-in with the old semantics, a
-stacked copy per device, and says so in its output and JSON.
+Brax 0.14.2's trainer calls `jax.device_put_replicated`, which newer JAX removed: the training then
+runs under `mjx_envs.interop.brax_env.brax_trainer_compat()` (a stacked copy per device, only while
+the trainer runs), and the output and JSON say so.
 """
 
 from __future__ import annotations
@@ -34,28 +34,16 @@ def parse_args(argv=None):
   return p.parse_args(argv)
 
 
-def _shim_device_put_replicated(jax):
-  """The removed `jax.device_put_replicated(x, devices)`: x stacked once per device, sharded over them."""
-  if hasattr(jax, "device_put_replicated"):
-    return False
-  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
-  import numpy as np  # pylint: disable=import-outside-toplevel
-
-  def device_put_replicated(x, devices):
-    mesh = jax.sharding.Mesh(np.array(devices), ("d",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
-    stack = lambda a: jax.device_put(jnp.stack([jnp.asarray(a)] * len(devices)), sharding)
-    return jax.tree.map(stack, x)
-
-  jax.device_put_replicated = device_put_replicated
-  return True
-
-
 def main(argv=None):
   args = parse_args(argv)
   import jax  # pylint: disable=import-outside-toplevel
 
-  shimmed = _shim_device_put_replicated(jax)
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  if root not in sys.path:
+    sys.path.insert(0, root)
+  from mjx_envs.interop.brax_env import brax_trainer_compat  # pylint: disable=import-outside-toplevel
+
+  shimmed = not hasattr(jax, "device_put_replicated")
   from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
   from brax.training.agents.ppo import train as ppo_train  # pylint: disable=import-outside-toplevel
   from mujoco_playground import registry, wrapper  # pylint: disable=import-outside-toplevel
@@ -63,7 +51,7 @@ def main(argv=None):
 
   log = lambda msg: print(msg, file=sys.stderr, flush=True)
   if shimmed:
-    log(f"jax {jax.__version__} lacks device_put_replicated: installed this script's stand-in")
+    log(f"jax {jax.__version__} lacks device_put_replicated: training under brax_trainer_compat()")
   env = registry.load(args.env, config_overrides={"impl": "jax"})
   params = manipulation_params.brax_ppo_config(args.env).to_dict()
   params["num_timesteps"] = args.num_timesteps
@@ -89,8 +77,9 @@ def main(argv=None):
 
   log(f"Brax PPO on Playground {args.env} (impl=jax), {params['num_envs']} envs, "
       f"{params['num_timesteps']:,} steps, devices {jax.devices()}")
-  ppo_train.train(environment=env, wrap_env_fn=wrapper.wrap_for_brax_training,
-                  network_factory=network_factory, progress_fn=on_progress, **params)
+  with brax_trainer_compat():
+    ppo_train.train(environment=env, wrap_env_fn=wrapper.wrap_for_brax_training,
+                    network_factory=network_factory, progress_fn=on_progress, **params)
   wall = time.perf_counter() - start
   sps = [p["sps"] for p in progress[1:] if p["sps"] == p["sps"]]
   result = {
