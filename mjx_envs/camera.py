@@ -366,26 +366,29 @@ def render(
   dirs = jnp.asarray(ray_directions(camera).reshape(-1, 3), jnp.float32)  # [P, 3] world
   origin = jnp.asarray(camera.pos, jnp.float32)
 
-  xpos = data.geom_xpos[geoms]                            # [G, 3]
-  xmat = data.geom_xmat[geoms].reshape(-1, 3, 3)          # [G, 3, 3]
-  local_origin = jnp.einsum("gji,gj->gi", xmat, origin - xpos)  # R^T (o - x)
-  local_dirs = jnp.einsum("gji,pj->gpi", xmat, dirs)      # [G, P, 3]
+  xpos = jnp.asarray(data.geom_xpos)[geoms]                    # [G, 3]
+  xmat = jnp.asarray(data.geom_xmat)[geoms].reshape(-1, 3, 3)  # [G, 3, 3]
+  local_origin = jnp.einsum("gji,gj->gi", xmat, origin - xpos)  # R^T (o - x), once per geom
 
-  dist = jnp.full((len(geoms), h * w), jnp.inf, jnp.float32)
+  # Every ray against every geom, grouped by type (static): t [G, P], geoms in `order`.
+  dists, order = [], []
   for kind, intersect in _INTERSECT.items():
     sel = np.flatnonzero(types == kind)
     if sel.size:
-      t = intersect(sizes[sel][:, None, :], local_origin[sel][:, None, :], local_dirs[sel])
-      dist = dist.at[sel].set(t)
-  nearest = jnp.argmin(dist, axis=0)                      # [P]
+      local_dirs = jnp.einsum("gji,pj->gpi", xmat[sel], dirs)  # [g, P, 3]
+      dists.append(intersect(sizes[sel][:, None, :], local_origin[sel][:, None, :], local_dirs))
+      order.append(sel)
+  order = np.concatenate(order)
+  dist = jnp.concatenate(dists, axis=0)
+  nearest = jnp.asarray(order)[jnp.argmin(dist, axis=0)]     # [P] index into `geoms`
   depth = jnp.min(dist, axis=0)
   hit = jnp.isfinite(depth)
 
   # Shading: the hit geom's normal at the hit point, against the ray (a headlight).
-  q = local_origin[nearest] + jnp.where(hit, depth, 0.0)[:, None] * jnp.take_along_axis(
-      local_dirs, nearest[None, :, None], axis=0)[0]
-  normal = _local_normal(jnp.asarray(types)[nearest], sizes[nearest], q)
-  normal = jnp.einsum("pij,pj->pi", xmat[nearest], normal)
+  point = origin + jnp.where(hit, depth, 0.0)[:, None] * dirs  # [P, 3] world
+  rot = xmat[nearest]                                          # [P, 3, 3]
+  q = jnp.einsum("pji,pj->pi", rot, point - xpos[nearest])
+  normal = jnp.einsum("pij,pj->pi", rot, _local_normal(jnp.asarray(types)[nearest], sizes[nearest], q))
   cos = -_dot(normal, dirs) / (jnp.linalg.norm(normal, axis=-1) * jnp.linalg.norm(dirs, axis=-1)
                                + 1e-12)
   light = AMBIENT + (1.0 - AMBIENT) * jnp.clip(cos, 0.0, 1.0)

@@ -25,7 +25,8 @@ class State:
 
   Attributes:
     data: physics state of the backend (an `mjx.Data` or the native backend's `PhysicsState`).
-    obs: [observation_size] float32 observation.
+    obs: [observation_size] float32 observation (ending with a flattened image when the env's
+      `image_shape` is not None).
     reward: [] float32 reward of the last transition.
     done: [] float32, 1 when the episode ended with the last transition (termination or time limit).
     truncated: [] float32, 1 when it ended by the time limit alone (bootstrap the value there).
@@ -57,6 +58,12 @@ class Env:
     raise NotImplementedError
 
   @property
+  def image_shape(self) -> tuple[int, int, int] | None:
+    """(H, W, C) of the image that ends each observation (its last H * W * C entries, in [H, W, C]
+    order; the entries before it are a plain vector), or None when the observation has no image."""
+    return None
+
+  @property
   def action_size(self) -> int:
     raise NotImplementedError
 
@@ -80,6 +87,7 @@ class BatchedEnv:
     self.num_envs = int(num_envs)
 
   observation_size = property(lambda self: self.env.observation_size)
+  image_shape = property(lambda self: self.env.image_shape)
   action_size = property(lambda self: self.env.action_size)
   episode_length = property(lambda self: self.env.episode_length)
 

@@ -19,6 +19,8 @@ from flax import struct
 
 Activation = Literal["tanh", "relu"]
 ACTIVATIONS = get_args(Activation)
+Network = Literal["mlp", "cnn"]
+NETWORKS = get_args(Network)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +40,13 @@ class PPOConfig:
   """Hidden layer widths of the actor and of the (separate) critic MLP."""
   activation: Activation = "tanh"
   """Hidden activation."""
+  network: Network = "mlp"
+  """'mlp', or 'cnn' for image observations: a NatureCNN encoder of the image, its features joined
+  with the vector part of the observation, before the hidden layers (see ppo.networks)."""
+  cnn_layers: tuple[tuple[int, int, int], ...] = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+  """With network='cnn': (features, kernel, stride) of each convolution (default: NatureCNN)."""
+  cnn_features: int = 256
+  """With network='cnn': width of the encoder's dense output (SB3's CombinedExtractor: 256)."""
   normalize_observations: bool = True
   """Running mean/variance observation normalisation inside the program (SB3: VecNormalize(norm_obs))."""
   normalize_advantage: bool = True
@@ -95,6 +104,13 @@ def validate_config(config: PPOConfig, episode_length: int) -> None:
     raise ValueError(f"hidden_sizes must be non-empty positive widths, got {config.hidden_sizes}")
   if config.activation not in ACTIVATIONS:
     raise ValueError(f"activation must be one of {ACTIVATIONS}, got {config.activation!r}")
+  if config.network not in NETWORKS:
+    raise ValueError(f"network must be one of {NETWORKS}, got {config.network!r}")
+  if config.network == "cnn":
+    if config.cnn_features < 1 or not config.cnn_layers or any(
+        len(layer) != 3 or min(layer) < 1 for layer in config.cnn_layers):
+      raise ValueError(f"cnn_layers must be non-empty (features, kernel, stride) triples >= 1 and "
+                       f"cnn_features >= 1, got {config.cnn_layers}, {config.cnn_features}")
 
 
 # field -> (predicate on a numpy array, what it must be)

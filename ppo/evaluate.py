@@ -18,7 +18,7 @@ from flax import serialization
 
 import mjx_envs
 from ppo import checkpoint, normalization
-from ppo.networks import Networks, PolicyParams, env_action, make_networks
+from ppo.networks import NATURE_CNN, Networks, PolicyParams, env_action, make_networks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,12 +46,17 @@ class Policy:
 def load(path: str | os.PathLike) -> Policy:
   """Loads a policy written by the sweep (`best_policy.msgpack`)."""
   meta, params, obs_stats = checkpoint.load_policy(path)
-  networks = make_networks(meta["action_size"], meta["hidden_sizes"], meta["activation"])
+  image_shape = meta.get("image_shape")  # absent from policies saved before image observations
+  networks = make_networks(
+      meta["action_size"], meta["hidden_sizes"], meta["activation"], meta.get("network", "mlp"),
+      image_shape, meta.get("cnn_layers", NATURE_CNN), meta.get("cnn_features", 256),
+  )
   template = networks.init(jax.random.PRNGKey(0), meta["observation_size"], 0.0)
+  stats = normalization.init_stats(normalization.normalized_size(meta["observation_size"], image_shape))
   return Policy(
       networks=networks,
       params=serialization.from_state_dict(template, params),
-      obs_stats=serialization.from_state_dict(normalization.init_stats(meta["observation_size"]), obs_stats),
+      obs_stats=serialization.from_state_dict(stats, obs_stats),
       normalize_observations=meta["normalize_observations"],
       meta=meta,
   )

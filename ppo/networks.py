@@ -1,4 +1,13 @@
-"""Actor and critic MLPs and the Gaussian policy (SB3's MlpPolicy for Box actions).
+"""Actor and critic networks and the Gaussian policy (SB3's MlpPolicy / MultiInputPolicy for Box
+actions).
+
+`network="mlp"`: each of actor and critic is an MLP over the (normalised) observation vector.
+`network="cnn"`, for observations that end with an image (the env's `image_shape`): each of actor
+and critic is SB3's CombinedExtractor followed by its MLP: the image goes through a NatureCNN
+(Mnih et al. 2015: conv 32 8x8 /4, 64 4x4 /2, 64 3x3 /1, ReLU, then a ReLU dense layer of
+`cnn_features` = 256), the vector part passes through as it is, and their concatenation feeds the
+hidden layers and the head. The actor and critic have separate encoders (SB3's
+share_features_extractor=False), keeping the two parameter sets apart as with the MLP.
 
 Action bounding, one scheme for loss and environment alike (as SB3): the policy is an *unsquashed*
 diagonal Gaussian N(mu(s), exp(log_std)); the raw sample u is what is stored and scored by the loss
@@ -37,6 +46,58 @@ class MLP(nn.Module):
     return nn.Dense(self.output_size, kernel_init=nn.initializers.orthogonal(self.output_gain))(x)
 
 
+NATURE_CNN = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+"""NatureCNN's convolutions as (features, kernel, stride), padding VALID."""
+
+
+def conv_output_size(size: int, layers: Sequence[tuple[int, int, int]]) -> int:
+  """Spatial size after the VALID convolutions `layers` (< 1: the image is too small)."""
+  for _, kernel, stride in layers:
+    size = (size - kernel) // stride + 1 if size >= kernel else 0
+  return size
+
+
+class ImageEncoder(nn.Module):
+  """Convolutions (ReLU, VALID) and a ReLU dense layer: [N, H, W, C] -> [N, features]."""
+
+  layers: Sequence[tuple[int, int, int]] = NATURE_CNN
+  features: int = 256
+
+  @nn.compact
+  def __call__(self, image: jax.Array) -> jax.Array:
+    x = image
+    for width, kernel, stride in self.layers:
+      x = nn.Conv(width, (kernel, kernel), (stride, stride), padding="VALID",
+                  kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x)
+      x = jax.nn.relu(x)
+    x = x.reshape(x.shape[0], -1)
+    return jax.nn.relu(nn.Dense(self.features, kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x))
+
+
+class VisionMLP(nn.Module):
+  """An MLP over [CNN features of the image | the vector part] of observations [..., D] whose last
+  H * W * C entries are an [H, W, C] image (SB3's CombinedExtractor + MlpExtractor + head)."""
+
+  image_shape: tuple[int, int, int]
+  hidden_sizes: Sequence[int]
+  output_size: int
+  output_gain: float
+  activation: str = "tanh"
+  cnn_layers: Sequence[tuple[int, int, int]] = NATURE_CNN
+  cnn_features: int = 256
+
+  @nn.compact
+  def __call__(self, obs: jax.Array) -> jax.Array:
+    pixels = math.prod(self.image_shape)
+    batch = obs.shape[:-1]
+    flat = obs.reshape((-1, obs.shape[-1]))
+    vector = flat[:, :flat.shape[-1] - pixels]
+    image = flat[:, flat.shape[-1] - pixels:].reshape((-1,) + tuple(self.image_shape))
+    features = jnp.concatenate([ImageEncoder(self.cnn_layers, self.cnn_features)(image), vector], -1)
+    out = MLP(self.hidden_sizes, self.output_size, self.output_gain, self.activation)(features)
+    return out.reshape(batch + (self.output_size,))
+
+
 @struct.dataclass
 class PolicyParams:
   """`actor` and `critic` flax variables, and the state-independent `log_std` [A]."""
@@ -48,10 +109,10 @@ class PolicyParams:
 
 @dataclasses.dataclass(frozen=True)
 class Networks:
-  """The actor-critic's modules: separate actor and critic MLPs (thesis §2.5, SB3 net_arch pi/vf)."""
+  """The actor-critic's modules: separate actor and critic (thesis §2.5, SB3 net_arch pi/vf)."""
 
-  actor: MLP
-  critic: MLP
+  actor: nn.Module
+  critic: nn.Module
 
   def init(self, key: jax.Array, observation_size: int, log_std_init: jax.Array) -> PolicyParams:
     actor_key, critic_key = jax.random.split(key)
@@ -68,11 +129,34 @@ class Networks:
     return self.critic.apply(params.critic, obs)[..., 0]
 
 
-def make_networks(action_size: int, hidden_sizes: Sequence[int] = (64, 64), activation: str = "tanh") -> Networks:
-  return Networks(
-      actor=MLP(tuple(hidden_sizes), action_size, output_gain=0.01, activation=activation),
-      critic=MLP(tuple(hidden_sizes), 1, output_gain=1.0, activation=activation),
-  )
+def make_networks(
+    action_size: int,
+    hidden_sizes: Sequence[int] = (64, 64),
+    activation: str = "tanh",
+    network: str = "mlp",
+    image_shape: Sequence[int] | None = None,
+    cnn_layers: Sequence[Sequence[int]] = NATURE_CNN,
+    cnn_features: int = 256,
+) -> Networks:
+  """The actor and critic of `network` ('mlp' or 'cnn'; 'cnn' needs the env's `image_shape`)."""
+  hidden_sizes = tuple(hidden_sizes)
+  if network == "mlp":
+    return Networks(
+        actor=MLP(hidden_sizes, action_size, output_gain=0.01, activation=activation),
+        critic=MLP(hidden_sizes, 1, output_gain=1.0, activation=activation),
+    )
+  if network != "cnn":
+    raise ValueError(f"network must be 'mlp' or 'cnn', got {network!r}")
+  if image_shape is None:
+    raise ValueError("network='cnn' needs observations with an image (the env's image_shape is None; "
+                     "a Panda task gives one with obs_mode='vision')")
+  image_shape = tuple(int(v) for v in image_shape)
+  cnn_layers = tuple(tuple(int(v) for v in layer) for layer in cnn_layers)
+  if min(conv_output_size(image_shape[0], cnn_layers), conv_output_size(image_shape[1], cnn_layers)) < 1:
+    raise ValueError(f"images of {image_shape[:2]} are too small for the convolutions {cnn_layers}")
+  vision = lambda size, gain: VisionMLP(image_shape, hidden_sizes, size, gain, activation, cnn_layers,
+                                        int(cnn_features))
+  return Networks(actor=vision(action_size, 0.01), critic=vision(1, 1.0))
 
 
 def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, x: jax.Array) -> jax.Array:

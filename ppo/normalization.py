@@ -7,6 +7,8 @@ the policy parameters (evaluation normalises with the same statistics).
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -26,13 +28,20 @@ class RunningStats:
   count: jax.Array
 
 
+def normalized_size(observation_size: int, image_shape=None) -> int:
+  """How many leading observation entries are normalised: all but the image's pixels, which are
+  already in a fixed range and pass through unchanged."""
+  return int(observation_size) - (math.prod(image_shape) if image_shape is not None else 0)
+
+
 def init_stats(size: int) -> RunningStats:
   return RunningStats(jnp.zeros(size), jnp.ones(size), jnp.asarray(INITIAL_COUNT, jnp.float32))
 
 
 def update_stats(stats: RunningStats, batch: jax.Array) -> RunningStats:
-  """Merges a batch [N, D] into the running moments."""
-  batch = batch.reshape(-1, stats.mean.shape[-1])
+  """Merges a batch [..., D] into the running moments of its first `stats.mean.shape[-1]` entries."""
+  size = stats.mean.shape[-1]
+  batch = batch[..., :size].reshape(-1, size)
   n = jnp.asarray(batch.shape[0], jnp.float32)
   batch_mean = batch.mean(axis=0)
   batch_var = batch.var(axis=0)
@@ -44,5 +53,10 @@ def update_stats(stats: RunningStats, batch: jax.Array) -> RunningStats:
 
 
 def normalize(stats: RunningStats, obs: jax.Array) -> jax.Array:
-  """(obs - mean) / sqrt(var + eps), clipped to +-10; obs [..., D]."""
-  return jnp.clip((obs - stats.mean) / jnp.sqrt(stats.var + EPSILON), -CLIP_OBS, CLIP_OBS)
+  """(obs - mean) / sqrt(var + eps), clipped to +-10, of the first `stats.mean.shape[-1]` entries
+  of obs [..., D]; any further entries (an image) are returned unchanged."""
+  size = stats.mean.shape[-1]
+  normalized = jnp.clip((obs[..., :size] - stats.mean) / jnp.sqrt(stats.var + EPSILON), -CLIP_OBS, CLIP_OBS)
+  if obs.shape[-1] == size:
+    return normalized
+  return jnp.concatenate([normalized, obs[..., size:]], axis=-1)

@@ -74,7 +74,11 @@ class Rollout:
     reward: [T, B].
     done: [T, B] episode ended with this transition.
     truncated: [T, B] it ended by the time limit alone.
-    next_obs: [T, B, D] s'_t, the state reached (the finished episode's last obs where done).
+    value: [T, B] V_old(s_t).
+    next_value: [T, B] V_old(s'_t) of the state reached (the finished episode's last obs where done).
+
+  The critic's values are taken while collecting, with the parameters the update starts from, so
+  that s'_t need not be stored (it would double the memory of image observations).
   """
 
   obs: jax.Array
@@ -83,7 +87,8 @@ class Rollout:
   reward: jax.Array
   done: jax.Array
   truncated: jax.Array
-  next_obs: jax.Array
+  value: jax.Array
+  next_value: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,7 +164,9 @@ def make_train(
   minibatch_size = batch_size // config.num_minibatches
   per_chunk, num_chunks = schedule(total_steps, batch_size, updates_per_chunk)
   batched_env = mjx_envs.BatchedEnv(env, num_envs)
-  networks = make_networks(env.action_size, config.hidden_sizes, config.activation)
+  networks = make_networks(env.action_size, config.hidden_sizes, config.activation, config.network,
+                           env.image_shape, config.cnn_layers, config.cnn_features)
+  stats_size = normalization.normalized_size(env.observation_size, env.image_shape)
 
   if config.normalize_observations:
     update_obs_stats, normalize_obs = normalization.update_stats, normalization.normalize
@@ -171,7 +178,7 @@ def make_train(
     params_key, env_key, rng = jax.random.split(key, 3)
     params = networks.init(params_key, env.observation_size, hparams.log_std_init)
     env_state = batched_env.reset(env_key)
-    obs_stats = update_obs_stats(normalization.init_stats(env.observation_size), env_state.obs)
+    obs_stats = update_obs_stats(normalization.init_stats(stats_size), env_state.obs)
     zeros = jnp.zeros(num_envs)
     return TrainState(
         params=params,
@@ -209,7 +216,8 @@ def make_train(
       }
       carry = (next_state, obs_stats, episode_return * (1 - done), episode_length * (1 - done), sums)
       transition = Rollout(
-          obs, action, log_prob, next_state.reward, done, next_state.truncated, next_obs
+          obs, action, log_prob, next_state.reward, done, next_state.truncated,
+          networks.value(state.params, obs), networks.value(state.params, next_obs),
       )
       return carry, transition
 
@@ -241,8 +249,7 @@ def make_train(
 
   def learn(state: TrainState, rollout: Rollout, hparams: HParams, key: jax.Array):
     """GAE, then n_epochs x num_minibatches Adam steps on the rollout -> (state, loss metrics)."""
-    values = networks.value(state.params, rollout.obs)
-    next_values = networks.value(state.params, rollout.next_obs)
+    values, next_values = rollout.value, rollout.next_value
     terminations = rollout.done * (1.0 - rollout.truncated)
     advantages, returns = gae(
         rollout.reward * hparams.reward_scale, values, next_values, terminations, rollout.done, hparams.gamma, hparams.gae_lambda

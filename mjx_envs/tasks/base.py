@@ -7,6 +7,14 @@ what it observes beyond the robot (`task_observation`), and how a transition is 
     action -> controls -> physics (n_substeps) -> grasp -> reward terms & flags -> observation
            -> done
 
+Observation modes (`obs_mode`): "state" is Table 3.1 (robot part, then the task's low-dimensional
+state); "vision" is the robot part, then an image of a fixed camera (`mjx_envs.camera`) flattened in
+[H, W, C] order, replacing the task's state (the thesis's vision-based state-space, §3.2/§3.3): the
+channels named by `image_channels`, in that order, are 'rgb' (3, in [0, 1]), 'depth' (1, z-depth
+in metres, clipped to `depth_far`, which also stands for "nothing hit") and 'segmentation' (one
+0/1 mask per cube of the scene, in cube order). `image_shape` is (H, W, C) of that block, so
+observation = [robot (32) | image (H * W * C)]; `observation_size` counts both.
+
 The grasp stage writes `info['grasped']` ([n_cubes] bool), which every task reads:
 
 * physical grasping (default, `attach=False`): a cube is grasped while both fingertip pads touch it
@@ -30,7 +38,10 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from mjx_envs import panda
+import mujoco
+from mujoco import mjx
+
+from mjx_envs import camera, panda
 from mjx_envs.core import Env, State
 from mjx_envs.physics import make_physics
 from mjx_envs.tasks.common import compose_pose, grasped, relative_pose, site_pose_fn, yaw_quat
@@ -60,6 +71,24 @@ class PandaTaskConfig:
   (see the module docstring). Off: grasping is physical (friction)."""
   reward_scales: dict[str, float] = dataclasses.field(default_factory=dict)
   """Scale of each named reward term; the reward is the scaled sum."""
+  obs_mode: str = "state"
+  """'state' (thesis Table 3.1) or 'vision' (robot part + camera image; see the module docstring)."""
+  image_channels: tuple[str, ...] = ("rgb", "depth", "segmentation")
+  """With obs_mode='vision': the image's channels, from 'rgb', 'depth', 'segmentation'."""
+  image_size: tuple[int, int] = (64, 64)
+  """With obs_mode='vision': (height, width) [pixels]."""
+  camera_pos: tuple[float, float, float] = (1.1, -0.35, 0.6)
+  """With obs_mode='vision': the fixed camera's position [m] (in front of the robot, to its right)."""
+  camera_target: tuple[float, float, float] = (0.42, 0.0, 0.18)
+  """With obs_mode='vision': the point the camera looks at [m] (above the work zone)."""
+  camera_fovy: float = 50.0
+  """With obs_mode='vision': vertical field of view [degrees]."""
+  depth_far: float = 2.0
+  """With obs_mode='vision': depths beyond this [m] (and rays that hit nothing) read as this."""
+
+
+OBS_MODES = ("state", "vision")
+IMAGE_CHANNELS = ("rgb", "depth", "segmentation")
 
 
 class PandaTask(Env):
@@ -78,6 +107,7 @@ class PandaTask(Env):
         solver_iterations=config.solver_iterations, ls_iterations=config.ls_iterations,
     )
     self.physics = make_physics(config.backend, self.model, config.n_substeps)
+    self._setup_camera(config)
     self.sensor = panda.SensorIndex(self.model)
     self.tcp_pose = site_pose_fn(self.model, "tcp")  # qpos -> TCP (pos, quat), exact
     self._velocity_scale = jnp.asarray(panda.JOINT_VELOCITY_LIMIT, jnp.float32)
@@ -116,6 +146,10 @@ class PandaTask(Env):
   @property
   def observation_size(self) -> int:
     return self._observation_size
+
+  @property
+  def image_shape(self) -> tuple[int, int, int] | None:
+    return self._image_shape
 
   @property
   def action_size(self) -> int:
@@ -240,7 +274,50 @@ class PandaTask(Env):
     ])
 
   def observation(self, data: Any, info: dict[str, Any]) -> jax.Array:
+    if self.config.obs_mode == "vision":
+      return jnp.concatenate([self.robot_observation(data), self.image_observation(data).ravel()])
     return jnp.concatenate([self.robot_observation(data), self.task_observation(data, info)])
+
+  # ---- the camera (obs_mode='vision') -----------------------------------------------------------
+  def _setup_camera(self, config: PandaTaskConfig) -> None:
+    if config.obs_mode not in OBS_MODES:
+      raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {config.obs_mode!r}")
+    self._image_shape = None
+    if config.obs_mode != "vision":
+      return
+    unknown = [c for c in config.image_channels if c not in IMAGE_CHANNELS]
+    if unknown or not config.image_channels or len(set(config.image_channels)) != len(config.image_channels):
+      raise ValueError(f"image_channels must be distinct names from {IMAGE_CHANNELS}, got "
+                       f"{config.image_channels}")
+    if len(config.image_size) != 2:
+      raise ValueError(f"image_size must be (height, width), got {config.image_size}")
+    if config.depth_far <= 0:
+      raise ValueError(f"depth_far must be > 0, got {config.depth_far}")
+    height, width = (int(v) for v in config.image_size)
+    self.camera = camera.Camera.look_at(config.camera_pos, config.camera_target,
+                                        fovy=config.camera_fovy, width=width, height=height)
+    self._camera_model = mjx.put_model(self.model)  # kinematics of the geoms, on every backend
+    self._cube_geoms = [
+        mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{c.name}_geom") for c in self.cubes
+    ]
+    sizes = {"rgb": 3, "depth": 1, "segmentation": len(self.cubes)}
+    channels = sum(sizes[c] for c in config.image_channels)
+    if channels == 0:
+      raise ValueError("image_channels give no channel (segmentation of a scene without cubes)")
+    self._image_shape = (height, width, channels)
+
+  def image_observation(self, data: Any) -> jax.Array:
+    """[H, W, C] float32 camera image of the state (channels: see the module docstring), rendered
+    from the geom poses of `data.qpos` (so attached cubes are seen where the grasp stage put them)."""
+    images = camera.render(self.camera, self.model, camera.geom_poses(self._camera_model, data.qpos))
+    far = self.config.depth_far
+    encode = {
+        "rgb": lambda: images["rgb"].astype(jnp.float32) / 255.0,
+        "depth": lambda: jnp.minimum(images["depth"], far)[..., None],
+        "segmentation": lambda: jnp.stack(
+            [images["segmentation"] == g for g in self._cube_geoms], -1).astype(jnp.float32),
+    }
+    return jnp.concatenate([encode[c]() for c in self.config.image_channels], axis=-1)
 
   # ---- readers shared by tasks ------------------------------------------------------------------
   @property
