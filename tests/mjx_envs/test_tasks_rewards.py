@@ -452,12 +452,14 @@ def test_every_term_has_a_scale_and_sizes_are_as_documented():
            "extraction_grasp_areas_1pair": 44, "extraction_grasp_areas_2pairs": 50,
            "extraction_distractors_a": 53, "extraction_distractors_b": 47,
            "extraction_distractors_random": 50, "reach_random_cube": 38, "grasp_random_cube": 38,
-           "object_isolation": 50}
+           "object_isolation": 50,
+           # robot part + a 64 x 64 image of rgb (3), depth (1) and the cube's mask (1)
+           "vision_extraction_any": 32 + 64 * 64 * 5, "vision_extraction_grasp": 32 + 64 * 64 * 5}
   lengths = {"slide_cube_to_target": 30, "remove_from_zone": 40, "grasp_extraction": 50,
              "extraction_grasp_areas_1pair": 60, "extraction_grasp_areas_2pairs": 60,
              "extraction_distractors_a": 80, "extraction_distractors_b": 80,
              "extraction_distractors_random": 80, "reach_random_cube": 60, "grasp_random_cube": 60,
-             "object_isolation": 150}
+             "object_isolation": 150, "vision_extraction_any": 50, "vision_extraction_grasp": 50}
   # `import ppo` (other test modules of the same session) registers its toy task `point_reach` too.
   thesis_tasks = [name for name in mjx_envs.registered() if name != "point_reach"]
   assert sorted(sizes) == thesis_tasks

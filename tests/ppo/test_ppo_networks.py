@@ -1,0 +1,121 @@
+"""The CNN actor-critic (network='cnn') against a NumPy forward pass, its errors, and PPO training
+and the saved policy's round trip with it on a vision task (native backend, small images)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjx_envs
+import ppo
+from ppo import checkpoint, normalization
+from ppo.networks import NATURE_CNN, make_networks
+
+
+def _conv_valid(x, kernel, bias, stride):
+  """Naive NHWC convolution (VALID): x [N, H, W, Ci], kernel [k, k, Ci, Co]."""
+  k = kernel.shape[0]
+  n, h, w, _ = x.shape
+  oh, ow = (h - k) // stride + 1, (w - k) // stride + 1
+  out = np.zeros((n, oh, ow, kernel.shape[-1]))
+  for i in range(oh):
+    for j in range(ow):
+      patch = x[:, i * stride:i * stride + k, j * stride:j * stride + k, :]
+      out[:, i, j, :] = np.einsum("nhwc,hwco->no", patch, kernel) + bias
+  return out
+
+
+def _numpy_forward(params, obs, image_shape, layers, activation=np.tanh):
+  p = params["params"]
+  pixels = int(np.prod(image_shape))
+  vector, image = obs[:, :-pixels], obs[:, -pixels:].reshape((-1,) + image_shape)
+  x = image
+  enc = p["ImageEncoder_0"]
+  for i, (_, _, stride) in enumerate(layers):
+    conv = enc[f"Conv_{i}"]
+    x = np.maximum(_conv_valid(x, np.asarray(conv["kernel"]), np.asarray(conv["bias"]), stride), 0)
+  x = x.reshape(len(x), -1)
+  dense = enc["Dense_0"]
+  x = np.maximum(x @ np.asarray(dense["kernel"]) + np.asarray(dense["bias"]), 0)
+  x = np.concatenate([x, vector], -1)
+  mlp = p["MLP_0"]
+  names = sorted(mlp, key=lambda s: int(s.split("_")[1]))
+  for name in names[:-1]:
+    x = activation(x @ np.asarray(mlp[name]["kernel"]) + np.asarray(mlp[name]["bias"]))
+  return x @ np.asarray(mlp[names[-1]]["kernel"]) + np.asarray(mlp[names[-1]]["bias"])
+
+
+def test_cnn_matches_a_numpy_forward_pass():
+  image_shape, layers = (20, 18, 3), ((4, 5, 2), (6, 3, 2))
+  networks = make_networks(2, (7,), "tanh", "cnn", image_shape, layers, cnn_features=9)
+  size = 4 + int(np.prod(image_shape))
+  seed = int(np.random.default_rng().integers(1 << 30))
+  params = networks.init(jax.random.PRNGKey(seed), size, 0.0)
+  params = params.replace(actor=jax.tree.map(lambda x: x + 0.1, params.actor))  # non-zero biases, head
+  obs = np.random.default_rng(seed).normal(size=(3, size)).astype(np.float32)
+  mean, _ = networks.policy(params, jnp.asarray(obs))
+  np.testing.assert_allclose(mean, _numpy_forward(params.actor, obs, image_shape, layers), rtol=2e-4,
+                             atol=2e-5)
+  value = networks.value(params, jnp.asarray(obs))
+  np.testing.assert_allclose(value, _numpy_forward(params.critic, obs, image_shape, layers)[:, 0],
+                             rtol=2e-4, atol=2e-5)
+  # Leading batch axes [T, B, D] and a single observation [D] give the same numbers.
+  stacked, _ = networks.policy(params, jnp.asarray(obs).reshape(1, 3, size))
+  np.testing.assert_allclose(stacked[0], mean, rtol=1e-6)
+  np.testing.assert_allclose(networks.policy(params, jnp.asarray(obs[1]))[0], mean[1], rtol=1e-5)
+
+
+def test_make_networks_errors():
+  with pytest.raises(ValueError, match="image_shape is None"):
+    make_networks(2, network="cnn")
+  with pytest.raises(ValueError, match="too small"):
+    make_networks(2, network="cnn", image_shape=(32, 64, 3))  # NatureCNN needs >= 36 pixels
+  with pytest.raises(ValueError, match="network must be"):
+    make_networks(2, network="transformer")
+  env = mjx_envs.make("point_reach")
+  with pytest.raises(ValueError, match="image_shape is None"):
+    ppo.make_train(env, ppo.PPOConfig(num_envs=2, n_steps=4, num_minibatches=1, network="cnn"), 8)
+  with pytest.raises(ValueError, match="network must be one of"):
+    ppo.make_train(env, ppo.PPOConfig(num_envs=2, n_steps=4, num_minibatches=1, network="vit"), 8)
+
+
+def _vision_env():
+  return mjx_envs.make("vision_extraction_any", backend="native", image_size=(36, 40), episode_length=6)
+
+
+def test_cnn_policy_round_trip(tmp_path):
+  env = _vision_env()
+  networks = make_networks(env.action_size, (16,), "tanh", "cnn", env.image_shape, NATURE_CNN, 32)
+  params = networks.init(jax.random.PRNGKey(1), env.observation_size, 0.0)
+  obs = jax.jit(env.reset)(jax.random.PRNGKey(5)).obs
+  stats = normalization.update_stats(normalization.init_stats(32), jnp.stack([obs, 2 * obs]))
+  meta = {"task": "vision_extraction_any",
+          "task_options": {"backend": "native", "image_size": [36, 40], "episode_length": 6},
+          "observation_size": env.observation_size, "action_size": env.action_size,
+          "hidden_sizes": [16], "activation": "tanh", "network": "cnn",
+          "image_shape": list(env.image_shape), "cnn_layers": [list(l) for l in NATURE_CNN],
+          "cnn_features": 32, "normalize_observations": True}
+  checkpoint.save_policy(tmp_path / "p.msgpack", params, stats, meta)
+  policy = ppo.load_policy(tmp_path / "p.msgpack")
+  assert policy.make_env().image_shape == env.image_shape
+  mean, _ = networks.policy(params, normalization.normalize(stats, obs))
+  np.testing.assert_allclose(policy.act(obs), jnp.clip(mean, -1, 1), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_ppo_trains_a_cnn_on_a_vision_task():
+  """Two PPO updates of the CNN on a vision task: finite losses, the vector part normalised, the
+  encoder's weights moved (about a minute on 2 cores: the env step with rendering and the CNN's
+  gradients compile)."""
+  env = _vision_env()
+  config = ppo.PPOConfig(num_envs=2, n_steps=6, n_epochs=2, num_minibatches=2, network="cnn",
+                         hidden_sizes=(16,), cnn_features=32)
+  trainer = ppo.make_train(env, config, total_steps=24)
+  key = jax.random.PRNGKey(0)
+  state, metrics = jax.jit(trainer.train)(key, ppo.HParams(learning_rate=1e-3))
+  for name in ("losses/policy_loss", "losses/value_loss", "losses/approx_kl"):
+    assert np.all(np.isfinite(np.asarray(metrics[name]))), name
+  assert state.obs_stats.mean.shape == (32,)  # the robot part only; pixels are not normalised
+  initial = jax.jit(trainer.init)(key, ppo.HParams()).params
+  conv = lambda p: np.asarray(p.actor["params"]["ImageEncoder_0"]["Conv_0"]["kernel"])
+  assert not np.allclose(conv(state.params), conv(initial))  # the encoder learnt
