@@ -3,6 +3,7 @@
     python benchmarks/ppo_throughput.py                       # point_reach, 64 envs per configuration
     python benchmarks/ppo_throughput.py --quick --json out.json
     python benchmarks/ppo_throughput.py --task reach_random_cube --num-envs 256
+    python benchmarks/ppo_throughput.py --task vision_extraction_any --network cnn --configs 1
 
 Each grid size is one `jit(vmap(vmap(run_chunk)))` program (configurations differ in ent_coef, one seed
 each). Compile time is reported apart; run time is the best of `--repeats` timed chunks after one warm-up
@@ -35,6 +36,10 @@ class BenchConfig:
 
   task: str = "point_reach"
   """Registered task."""
+  task_options: str = "{}"
+  """JSON object of task options, e.g. '{"image_size": [128, 128]}'."""
+  network: str = "mlp"
+  """PPOConfig.network: 'mlp', or 'cnn' for a task with image observations."""
   configs: tuple[int, ...] = (1, 4, 16)
   """Grid sizes (configurations in one program)."""
   num_envs: int = 64
@@ -57,7 +62,8 @@ class BenchConfig:
 
 def bench_grid(env: mjx_envs.Env, cfg: BenchConfig, num_configs: int) -> dict:
   ppo_cfg = ppo.PPOConfig(
-      num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches
+      num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches,
+      network=cfg.network,
   )
   steps_per_update = cfg.num_envs * ppo_cfg.rollout_length(env.episode_length)
   trainer = ppo.make_train(env, ppo_cfg, cfg.updates * steps_per_update, updates_per_chunk=cfg.updates)
@@ -96,7 +102,7 @@ def main() -> None:
   if cfg.quick:
     cfg = dataclasses.replace(cfg, num_envs=16, updates=1, repeats=1, num_minibatches=4)
   mjx_envs.configure_cpu()  # before the first JAX computation
-  env = mjx_envs.make(cfg.task)
+  env = mjx_envs.make(cfg.task, **json.loads(cfg.task_options))
   device = jax.devices()[0]
   print(f"task {cfg.task}, {cfg.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
         f"device {device.device_kind} ({device.platform}), {os.cpu_count()} CPU cores")

@@ -1,0 +1,284 @@
+"""Camera rendering throughput: images/s of `mjx_envs.camera` for a batch of environments, beside
+references measured in the same run.
+
+    python benchmarks/render_throughput.py --json out.json              # batch 1024, 64 and 128 px
+    python benchmarks/render_throughput.py --json out.json --quick      # batch 16, 64 px (CPU)
+    python benchmarks/render_throughput.py --batch 256 --sizes 64 --methods ours,mjx-step
+
+Methods (rows), each on the same random arm and cube poses of `vision_extraction_any`'s scene:
+
+* ``ours``: ``jit(vmap(render o geom_poses))``: MJX kinematics from qpos, then depth,
+  segmentation and RGB of every pixel (what the vision observation computes), on the default device.
+* ``ours-poses-given``: the same with the geom poses precomputed (the ray casting alone).
+* ``mjx.ray``: MJX's own ray caster, ``mjx.ray`` vmapped over pixels and envs: depth and geom id
+  only, and no cylinders (MJX skips them), so a lower bound on what it would cost.
+* ``mjx-step``: one control step (10 physics steps) of MJX for the same batch, no rendering; the
+  ratio ``ours / mjx-step`` in images/s is how many control steps' worth of physics one image costs
+  the other way round (ratio > 1: rendering is cheaper than stepping).
+* ``mj_multiRay``: MuJoCo's C ray caster, one call per image (all pixels from the camera), one
+  CPU thread, depth and geom id (the native reference; a subset of the batch).
+* ``mujoco.Renderer``: MuJoCo's OpenGL renderer (EGL), RGB and depth, one image at a time (skipped
+  where no EGL context can be made; a subset of the batch).
+
+Compile time is measured apart (lowering + XLA compile); run time is the best of ``--repeats``
+timed calls after a warm-up. ``ratio`` is images/s over ``ours``'s at the same size and batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout first
+
+METHODS = ("ours", "ours-poses-given", "mjx.ray", "mjx-step", "mj_multiRay", "mujoco.Renderer")
+TASK = "vision_extraction_any"
+
+
+def parse_args(argv=None):
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--json", metavar="PATH", help="write the rows to PATH (atomically)")
+  p.add_argument("--quick", action="store_true", help="batch 16, 64 px, 2 repeats (CPU-sized)")
+  p.add_argument("--batch", type=int, default=None, help="environments per call (default 1024; quick 16)")
+  p.add_argument("--sizes", type=str, default=None, help="square image sizes (default 64,128; quick 64)")
+  p.add_argument("--methods", type=str, default=",".join(METHODS), help="comma-separated methods")
+  p.add_argument("--repeats", type=int, default=None, help="timed calls per row (default 5; quick 2)")
+  p.add_argument("--host-images", type=int, default=64,
+                 help="images per timed run of the host references (mj_multiRay, mujoco.Renderer)")
+  args = p.parse_args(argv)
+  args.batch = args.batch or (16 if args.quick else 1024)
+  args.sizes = [int(s) for s in (args.sizes or ("64" if args.quick else "64,128")).split(",")]
+  args.repeats = args.repeats or (2 if args.quick else 5)
+  args.methods = [m for m in args.methods.split(",") if m]
+  unknown = sorted(set(args.methods) - set(METHODS))
+  if unknown:
+    p.error(f"unknown methods {unknown}; choose from {METHODS}")
+  return args
+
+
+def random_qpos(model, batch, seed=0):
+  """[batch, nq] arm poses around home, fingers anywhere, the cube anywhere near the zone."""
+  import numpy as np
+
+  from mjx_envs import panda
+
+  rng = np.random.default_rng(seed)
+  qpos = np.tile(model.qpos0, (batch, 1))
+  qpos[:, :7] = panda.HOME_QPOS + rng.uniform(-0.5, 0.5, (batch, 7))
+  qpos[:, 7:9] = rng.uniform(0, panda.FINGER_OPEN, (batch, 2))
+  qpos[:, 9:12] = rng.uniform([0.35, -0.15, 0.025], [0.65, 0.15, 0.2], (batch, 3))
+  yaw = rng.uniform(-np.pi, np.pi, batch)
+  qpos[:, 12:16] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], 1)
+  return qpos.astype(np.float32)
+
+
+def time_jitted(fn, args, repeats):
+  """(compile_s, best run_s, all run samples) of jit(fn)(*args)."""
+  import jax
+
+  tic = time.perf_counter()
+  compiled = jax.jit(fn).lower(*args).compile()
+  compile_s = time.perf_counter() - tic
+  jax.block_until_ready(compiled(*args))  # warm-up
+  samples = []
+  for _ in range(repeats):
+    tic = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    samples.append(time.perf_counter() - tic)
+  return compile_s, min(samples), samples
+
+
+def device_rows(args, env, size):
+  import jax
+  import jax.numpy as jnp
+  from mujoco import mjx
+
+  from mjx_envs import camera
+
+  cam = camera.Camera.look_at(env.config.camera_pos, env.config.camera_target,
+                              fovy=env.config.camera_fovy, width=size, height=size)
+  model = env.model
+  mjx_model = mjx.put_model(model)
+  qpos = jax.device_put(jnp.asarray(random_qpos(model, args.batch)))
+  rows = []
+
+  def row(method, compile_s, run_s, samples, note=""):
+    rows.append(dict(method=method, size=size, batch=args.batch, images_per_s=args.batch / run_s,
+                     compile_s=compile_s, run_s=run_s, samples_s=samples, note=note))
+    print(f"{method:>18} {size:>4} px  batch {args.batch:>5}: {args.batch / run_s:>12,.0f} images/s  "
+          f"(compile {compile_s:.1f} s) {note}", flush=True)
+
+  if "ours" in args.methods:
+    fn = jax.vmap(lambda q: camera.render(cam, model, camera.geom_poses(mjx_model, q)))
+    row("ours", *time_jitted(fn, (qpos,), args.repeats), "kinematics + depth, segmentation, rgb")
+  if "ours-poses-given" in args.methods or "mjx.ray" in args.methods:
+    poses = jax.jit(jax.vmap(lambda q: camera.geom_poses(mjx_model, q)))(qpos)
+  if "ours-poses-given" in args.methods:
+    fn = jax.vmap(lambda p: camera.render(cam, model, p))
+    row("ours-poses-given", *time_jitted(fn, (poses,), args.repeats), "ray casting alone")
+  if "mjx.ray" in args.methods:
+    dirs = camera.ray_directions(cam).reshape(-1, 3)
+    dirs = jnp.asarray(dirs / (dirs ** 2).sum(-1, keepdims=True) ** 0.5, jnp.float32)
+    origin = jnp.asarray(cam.pos, jnp.float32)
+    data = mjx.make_data(mjx_model)
+    # mjx.ray indexes mat_rgba by geom_matid (-1: none) even when the model has no material, which
+    # fails for an empty mat_rgba: give it one unused row.
+    ray_model = mjx_model if model.nmat else mjx_model.replace(mat_rgba=jnp.ones((1, 4), jnp.float32))
+
+    def rays(p):
+      d = data.replace(geom_xpos=p.geom_xpos, geom_xmat=p.geom_xmat)
+      return jax.vmap(lambda v: mjx.ray(ray_model, d, origin, v))(dirs)
+
+    row("mjx.ray", *time_jitted(jax.vmap(rays), (poses,), args.repeats),
+        "distance + geom id, no cylinders")
+  if "mjx-step" in args.methods:
+    physics = env.physics
+
+    def step_only(d):
+      return physics.step(d, jnp.zeros(model.nu)).qpos
+
+    init = jax.jit(jax.vmap(lambda q: physics.init(q, jnp.zeros(model.nv), q[:7],
+                                                   jnp.zeros(model.nu))))(qpos)
+    row("mjx-step", *time_jitted(jax.vmap(step_only), (init,), args.repeats),
+        f"one control step ({physics.n_substeps} physics steps), images/s = envs stepped/s")
+  return rows
+
+
+def host_rows(args, env, size):
+  """The native references, on the host, one thread."""
+  import numpy as np
+  import mujoco
+
+  from mjx_envs import camera
+
+  model = env.model
+  cam = camera.Camera.look_at(env.config.camera_pos, env.config.camera_target,
+                              fovy=env.config.camera_fovy, width=size, height=size)
+  n = min(args.host_images, args.batch)
+  qpos = random_qpos(model, n)
+  rows = []
+  if "mj_multiRay" in args.methods:
+    d = mujoco.MjData(model)
+    dirs = camera.ray_directions(cam).reshape(-1, 3)
+    vec = (dirs / np.linalg.norm(dirs, axis=1, keepdims=True)).ravel()
+    nray = len(dirs)
+    gid, dist = np.zeros(nray, np.int32), np.zeros(nray)
+    group = np.array(camera.VISIBLE_GROUPS, np.uint8)
+    samples = []
+    for _ in range(args.repeats):
+      tic = time.perf_counter()
+      for q in qpos:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        mujoco.mj_multiRay(model, d, np.array(cam.pos), vec, group, True, -1, gid, dist, None, nray, 1e9)
+      samples.append(time.perf_counter() - tic)
+    run_s = min(samples)
+    rows.append(dict(method="mj_multiRay", size=size, batch=n, images_per_s=n / run_s, compile_s=0.0,
+                     run_s=run_s, samples_s=samples, note="C ray caster, 1 thread, depth + geom id"))
+  if "mujoco.Renderer" in args.methods:
+    rows.extend(renderer_rows(args, size, n))
+  for r in rows:
+    print(f"{r['method']:>18} {size:>4} px  batch {r['batch']:>5}: {r['images_per_s']:>12,.0f} images/s  "
+          f"{r['note']}", flush=True)
+  return rows
+
+
+_RENDERER = r"""
+import json, sys, time
+import numpy as np, mujoco
+sys.path.insert(0, sys.argv[1])
+import mjx_envs
+from benchmarks.render_throughput import random_qpos, TASK
+size, n, repeats = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+env = mjx_envs.make(TASK, backend="native")
+model = env.model
+cam = mujoco.MjvCamera()
+cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+pos, target = np.array(env.config.camera_pos), np.array(env.config.camera_target)
+offset = pos - target
+cam.lookat[:] = target
+cam.distance = float(np.linalg.norm(offset))
+# A free camera sits at lookat - distance * (cos el cos az, cos el sin az, sin el).
+cam.azimuth = float(np.degrees(np.arctan2(-offset[1], -offset[0])))
+cam.elevation = float(np.degrees(np.arcsin(-offset[2] / np.linalg.norm(offset))))
+model.vis.global_.fovy = env.config.camera_fovy
+r = mujoco.Renderer(model, size, size)
+d = mujoco.MjData(model)
+samples = []
+for _ in range(repeats):
+  tic = time.perf_counter()
+  for q in random_qpos(model, n):
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    r.update_scene(d, camera=cam)
+    r.disable_depth_rendering(); r.render()
+    r.enable_depth_rendering(); r.render()
+  samples.append(time.perf_counter() - tic)
+print(json.dumps(samples))
+"""
+
+
+def renderer_rows(args, size, n):
+  """mujoco.Renderer in a subprocess (the GL platform is fixed when mujoco is first imported)."""
+  repo = str(pathlib.Path(__file__).resolve().parents[1])
+  env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl")
+  run = subprocess.run([sys.executable, "-c", _RENDERER, repo, str(size), str(n), str(args.repeats)],
+                       env=env, capture_output=True, text=True, timeout=600)
+  if run.returncode:
+    print(f"   mujoco.Renderer skipped: {run.stderr.strip().splitlines()[-1:]}", flush=True)
+    return []
+  samples = json.loads(run.stdout.strip().splitlines()[-1])
+  run_s = min(samples)
+  return [dict(method="mujoco.Renderer", size=size, batch=n, images_per_s=n / run_s, compile_s=0.0,
+               run_s=run_s, samples_s=samples, note="OpenGL (EGL), rgb + depth, one image at a time")]
+
+
+def main(argv=None):
+  args = parse_args(argv)
+  import mjx_envs
+
+  mjx_envs.configure_cpu()  # before the first JAX computation (ignored by XLA off the CPU)
+  import jax
+  import mujoco
+
+  env = mjx_envs.make(TASK)  # the MJX backend: its physics is the mjx-step reference
+  device = jax.devices()[0]
+  print(f"{TASK}: {env.model.ngeom} geoms; device {device.device_kind} ({device.platform}); "
+        f"{os.cpu_count()} CPU cores", flush=True)
+  rows = []
+  for size in args.sizes:
+    batch_rows = device_rows(args, env, size) + host_rows(args, env, size)
+    ours = next((r["images_per_s"] for r in batch_rows if r["method"] == "ours"), None)
+    for r in batch_rows:
+      r["ratio"] = None if ours is None else r["images_per_s"] / ours
+    rows.extend(batch_rows)
+  print(f"\n{'method':>18} {'size':>5} {'batch':>6} {'images/s':>12} {'compile s':>9} {'ratio':>7}")
+  for r in rows:
+    ratio = "" if r["ratio"] is None else f"{r['ratio']:.3f}"
+    print(f"{r['method']:>18} {r['size']:>5} {r['batch']:>6} {r['images_per_s']:>12,.0f} "
+          f"{r['compile_s']:>9.1f} {ratio:>7}")
+  if args.json:
+    record = {
+        "benchmark": "render_throughput",
+        "argv": sys.argv,
+        "meta": {"device": device.device_kind, "platform": device.platform, "cpu_count": os.cpu_count(),
+                 "load_average": os.getloadavg(), "jax": jax.__version__, "mujoco": mujoco.__version__,
+                 "python": platform.python_version(), "xla_flags": os.environ.get("XLA_FLAGS", "")},
+        "rows": rows,
+    }
+    path = pathlib.Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as f:
+      json.dump(record, f, indent=2)
+    os.replace(f.name, path)
+
+
+if __name__ == "__main__":
+  main()
