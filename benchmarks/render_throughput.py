@@ -12,9 +12,9 @@ Methods (rows), each on the same random arm and cube poses of `vision_extraction
 * ``ours-poses-given``: the same with the geom poses precomputed (the ray casting alone).
 * ``mjx.ray``: MJX's own ray caster, ``mjx.ray`` vmapped over pixels and envs: depth and geom id
   only, and no cylinders (MJX skips them), so a lower bound on what it would cost.
-* ``mjx-step``: one control step (10 physics steps) of MJX for the same batch, no rendering; the
-  ratio ``ours / mjx-step`` in images/s is how many control steps' worth of physics one image costs
-  the other way round (ratio > 1: rendering is cheaper than stepping).
+* ``mjx-step``: one control step (10 physics steps) of MJX for the same batch, no rendering
+  (measured once, at the first size); its ratio below 1 means one image costs less than one
+  control step of physics.
 * ``mj_multiRay``: MuJoCo's C ray caster, one call per image (all pixels from the camera), one
   CPU thread, depth and geom id (the native reference; a subset of the batch).
 * ``mujoco.Renderer``: MuJoCo's OpenGL renderer (EGL), RGB and depth, one image at a time (skipped
@@ -138,7 +138,7 @@ def device_rows(args, env, size):
 
     row("mjx.ray", *time_jitted(jax.vmap(rays), (poses,), args.repeats),
         "distance + geom id, no cylinders")
-  if "mjx-step" in args.methods:
+  if "mjx-step" in args.methods and size == args.sizes[0]:  # independent of the image size
     physics = env.physics
 
     def step_only(d):
@@ -259,6 +259,10 @@ def main(argv=None):
     for r in batch_rows:
       r["ratio"] = None if ours is None else r["images_per_s"] / ours
     rows.extend(batch_rows)
+  step = next((r for r in rows if r["method"] == "mjx-step"), None)
+  if step is not None:  # the physics step against every size's images
+    step["ratio_by_size"] = {r["size"]: step["images_per_s"] / r["images_per_s"]
+                             for r in rows if r["method"] == "ours"}
   print(f"\n{'method':>18} {'size':>5} {'batch':>6} {'images/s':>12} {'compile s':>9} {'ratio':>7}")
   for r in rows:
     ratio = "" if r["ratio"] is None else f"{r['ratio']:.3f}"

@@ -57,19 +57,53 @@ def conv_output_size(size: int, layers: Sequence[tuple[int, int, int]]) -> int:
   return size
 
 
+class Conv2D(nn.Module):
+  """A VALID 2-D convolution, [N, H, W, Cin] -> [N, H', W', features], kernel [k, k, Cin, features].
+
+  `impl` 'lax' is `lax.conv_general_dilated` (cuDNN on the GPU); 'patches' extracts the k x k
+  patches and multiplies them by the kernel as one matrix product, the same function. 'auto'
+  picks 'patches' on the CPU: inside the training loop's `lax.scan`, XLA:CPU computes a
+  convolution's kernel gradient ~30x slower than outside a loop (measured: 19 s against 0.5 s for
+  four 800-image minibatches of NatureCNN's first layer), while the patch product is as fast there
+  as anywhere.
+  """
+
+  features: int
+  kernel: int
+  stride: int
+  impl: str = "auto"
+
+  @nn.compact
+  def __call__(self, x: jax.Array) -> jax.Array:
+    k, s = self.kernel, self.stride
+    kernel = self.param("kernel", nn.initializers.orthogonal(math.sqrt(2.0)),
+                        (k, k, x.shape[-1], self.features))
+    bias = self.param("bias", nn.initializers.zeros, (self.features,))
+    impl = self.impl if self.impl != "auto" else ("patches" if jax.default_backend() == "cpu" else "lax")
+    dims = ("NHWC", "HWIO", "NHWC")
+    if impl == "lax":
+      y = jax.lax.conv_general_dilated(x, kernel, (s, s), "VALID", dimension_numbers=dims)
+    elif impl == "patches":
+      patches = jax.lax.conv_general_dilated_patches(x, (k, k), (s, s), "VALID", dimension_numbers=dims)
+      # patch features are ordered (Cin, kh, kw)
+      y = patches @ jnp.transpose(kernel, (2, 0, 1, 3)).reshape(-1, self.features)
+    else:
+      raise ValueError(f"Conv2D impl must be 'auto', 'lax' or 'patches', got {self.impl!r}")
+    return y + bias
+
+
 class ImageEncoder(nn.Module):
   """Convolutions (ReLU, VALID) and a ReLU dense layer: [N, H, W, C] -> [N, features]."""
 
   layers: Sequence[tuple[int, int, int]] = NATURE_CNN
   features: int = 256
+  conv_impl: str = "auto"
 
   @nn.compact
   def __call__(self, image: jax.Array) -> jax.Array:
     x = image
     for width, kernel, stride in self.layers:
-      x = nn.Conv(width, (kernel, kernel), (stride, stride), padding="VALID",
-                  kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x)
-      x = jax.nn.relu(x)
+      x = jax.nn.relu(Conv2D(width, kernel, stride, self.conv_impl)(x))
     x = x.reshape(x.shape[0], -1)
     return jax.nn.relu(nn.Dense(self.features, kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x))
 

@@ -32,7 +32,7 @@ def _numpy_forward(params, obs, image_shape, layers, activation=np.tanh):
   x = image
   enc = p["ImageEncoder_0"]
   for i, (_, _, stride) in enumerate(layers):
-    conv = enc[f"Conv_{i}"]
+    conv = enc[f"Conv2D_{i}"]
     x = np.maximum(_conv_valid(x, np.asarray(conv["kernel"]), np.asarray(conv["bias"]), stride), 0)
   x = x.reshape(len(x), -1)
   dense = enc["Dense_0"]
@@ -117,5 +117,23 @@ def test_ppo_trains_a_cnn_on_a_vision_task():
     assert np.all(np.isfinite(np.asarray(metrics[name]))), name
   assert state.obs_stats.mean.shape == (32,)  # the robot part only; pixels are not normalised
   initial = jax.jit(trainer.init)(key, ppo.HParams()).params
-  conv = lambda p: np.asarray(p.actor["params"]["ImageEncoder_0"]["Conv_0"]["kernel"])
+  conv = lambda p: np.asarray(p.actor["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])
   assert not np.allclose(conv(state.params), conv(initial))  # the encoder learnt
+
+
+def test_conv_implementations_agree_in_value_and_gradient():
+  """'lax' (the GPU's cuDNN path) and 'patches' (the CPU's) are the same function."""
+  from ppo.networks import ImageEncoder
+
+  image = jax.random.uniform(jax.random.PRNGKey(3), (5, 37, 41, 4))
+  lax_enc = ImageEncoder(NATURE_CNN, 16, conv_impl="lax")
+  patch_enc = ImageEncoder(NATURE_CNN, 16, conv_impl="patches")
+  params = lax_enc.init(jax.random.PRNGKey(4), image)
+  loss = lambda enc: lambda p, x: jnp.sum(jnp.sin(enc.apply(p, x)))
+  np.testing.assert_allclose(patch_enc.apply(params, image), lax_enc.apply(params, image), rtol=1e-4,
+                             atol=1e-5)
+  for a, b in zip(jax.tree.leaves(jax.grad(loss(lax_enc))(params, image)),
+                  jax.tree.leaves(jax.grad(loss(patch_enc))(params, image))):
+    np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-4)
+  with pytest.raises(ValueError, match="impl"):
+    ImageEncoder(NATURE_CNN, 16, conv_impl="fft").init(jax.random.PRNGKey(0), image)
