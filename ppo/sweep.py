@@ -398,6 +398,10 @@ def _save_best_policy(path, state, history, summary, grid, cfg, env, task_option
       "action_size": env.action_size,
       "hidden_sizes": list(cfg.ppo.hidden_sizes),
       "activation": cfg.ppo.activation,
+      "network": cfg.ppo.network,
+      "image_shape": None if env.image_shape is None else list(env.image_shape),
+      "cnn_layers": [list(layer) for layer in cfg.ppo.cnn_layers],
+      "cnn_features": cfg.ppo.cnn_features,
       "normalize_observations": cfg.ppo.normalize_observations,
       "env_steps": int(history["charts/env_steps"][c, s, -1]),  # the steps done (see train_seconds)
       **summary[best],
