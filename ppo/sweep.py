@@ -50,8 +50,7 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
-# How to run, not what: may differ on resume.
-LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard")
+LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard")  # how to run, not what: may differ on resume
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,8 +262,8 @@ def run_sweep(
         if writer:
           checkpoint.save_checkpoint(out / "checkpoint.npz", host_state, history, chunk + 1)
           checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
-          if events is not None:
-            events.write(metrics)
+        if events is not None:
+          events.write(metrics)
         bar.advance(run_steps * math.prod(shape), seconds, metrics)
         if on_chunk is not None:
           on_chunk(chunk + 1)
@@ -399,6 +398,10 @@ def _save_best_policy(path, state, history, summary, grid, cfg, env, task_option
       "action_size": env.action_size,
       "hidden_sizes": list(cfg.ppo.hidden_sizes),
       "activation": cfg.ppo.activation,
+      "network": cfg.ppo.network,
+      "image_shape": None if env.image_shape is None else list(env.image_shape),
+      "cnn_layers": [list(layer) for layer in cfg.ppo.cnn_layers],
+      "cnn_features": cfg.ppo.cnn_features,
       "normalize_observations": cfg.ppo.normalize_observations,
       "env_steps": int(history["charts/env_steps"][c, s, -1]),  # the steps done (see train_seconds)
       **summary[best],
