@@ -111,7 +111,9 @@ def build(objects: tuple[Shape, ...], walls: tuple[Shape, ...] = (),
 # push along y is possible, and nothing fits between box and pipe (8 mm gaps were narrower than the
 # camera's 5 mm pixels can reliably separate: the pipe merged with a side wall). The one useful push
 # is the box forward (+x) from the 4 cm gap behind it, which rolls the pipe away: then both are
-# free. A front wall closes the corridor.
+# free. The corridor is open at the front (+x), the one direction in which the paper's objects
+# "can move only when pushed" (§8); an object that leaves it is put back by the experimenter (see
+# `left_corridor`).
 BOX_CENTER_X = 0.50
 PIPE_RADIUS = 0.03
 HALF_WIDTH = 0.06
@@ -121,10 +123,12 @@ BACK_GAP = 0.04
 # walls a sideways push slid the pipe over a side wall. The back wall (12 cm long) is therefore a
 # candidate object; the longer walls are left out by the candidates' 15 cm length limit.
 WALL_HEIGHT = 0.04
-# Inner face of the front wall that closes the corridor: the pipe rolled by the box push stops
-# before it (near 0.7 m), and a pushed object cannot leave the workspace and the camera's view
-# (without it a push rolled the pipe out of view and the rest of the run had nothing to act on).
-FRONT_X = 0.78
+# Where the side walls end, at the corridor's open front. The pipe rolled by the box push stops
+# before it (near 0.69 m); pushed on, it rolls past it (to 0.78 m). Inside the corridor the pipe is
+# whole in the camera's view (to x = 0.80 m) and has room in front for a grasp's finger. A front
+# wall that closed the corridor trapped the pipe: resting against it, the pipe left no room for a
+# grasp's front finger, and no push could get in front of it to roll it back.
+CORRIDOR_END_X = 0.76
 
 
 def paper_scene(timestep: float | None = None) -> ClutterScene:
@@ -139,15 +143,49 @@ def paper_scene(timestep: float | None = None) -> ClutterScene:
   h = WALL_HEIGHT / 2
   side_y = HALF_WIDTH + SIDE_GAP + 0.01
   back_x = bx - 0.025 - BACK_GAP - 0.01
-  front_x = FRONT_X + 0.01
-  side_x, side_half = (back_x + front_x) / 2, (front_x - back_x) / 2 + 0.01
+  side_x, side_half = (back_x - 0.01 + CORRIDOR_END_X) / 2, (CORRIDOR_END_X - back_x + 0.01) / 2
   walls = (
       Shape("box", (0.01, HALF_WIDTH, h), (back_x, 0.0, h), rgba=panda.GREEN),
       Shape("box", (side_half, 0.01, h), (side_x, -side_y, h), rgba=panda.GREEN),
       Shape("box", (side_half, 0.01, h), (side_x, side_y, h), rgba=panda.GREEN),
-      Shape("box", (0.01, side_y + 0.01, h), (front_x, 0.0, h), rgba=panda.GREEN),
   )
   return build((box, pipe), walls, timestep)
+
+
+def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:
+  """[len(walls)] int: the wall's group; walls whose boxes touch (within `tol` [m]) share one.
+
+  Touching walls are one rigid obstacle in a depth image; a segmentation cannot (and need not)
+  split them, so they are one object of the ground truth (`scripts/clear_clutter.py`'s ARI).
+  """
+  lo, hi = [], []
+  for s in scene.walls:
+    if s.kind != "box":
+      raise ValueError(f"wall_groups handles box walls, got {s.kind!r}")
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(s.quat, float))
+    half = np.abs(rot.reshape(3, 3)) @ np.asarray(s.size)  # the rotated box's axis-aligned extent
+    lo.append(np.asarray(s.pos) - half)
+    hi.append(np.asarray(s.pos) + half)
+  lo, hi = np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3)
+  touch = np.all((lo[:, None] <= hi[None] + tol) & (lo[None] <= hi[:, None] + tol), axis=-1)
+  group = np.arange(len(scene.walls))
+  for _ in range(len(group)):  # connected components: each wall takes its neighbours' least label
+    group = np.min(np.where(touch, group[None], len(group)), axis=1)
+  return group
+
+
+def left_corridor(positions: np.ndarray) -> np.ndarray:
+  """[n] bool: which of the paper scene's objects, at `positions` [n, 3] (body centres), have left
+  its corridor: past the open front, or out over a side or back wall.
+
+  The paper is silent on what its experimenter did then; a real one would put the objects back, and
+  `scripts/clear_clutter.py` resets the scene.
+  """
+  back = BOX_CENTER_X - 0.025 - BACK_GAP
+  inner = HALF_WIDTH + SIDE_GAP
+  x, y = positions[:, 0], positions[:, 1]
+  return (x > CORRIDOR_END_X) | (x < back) | (np.abs(y) > inner)
 
 
 def random_pile(rng: np.random.Generator, num_objects: int = 6, center=(0.5, 0.0),

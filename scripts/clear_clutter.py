@@ -5,7 +5,9 @@
 Per time-step: depth image (mjx_envs.camera, ray cast in JAX) -> segmentation (kernel_rl
 segmentation, §3) -> sampled grasps and pushes on the detected objects at least 3 cm tall and at
 most 15 cm long (the walls are longer) -> features (§4) -> KernelRLAgent.choose (§5-7) -> the
-primitive in native MuJoCo (mjx_envs.primitives). When both objects are removed the scene is reset.
+primitive in native MuJoCo (mjx_envs.primitives). When both objects are removed, or an object has
+left the corridor (clutter.left_corridor: the experimenter puts the objects back), the scene is
+reset; a reset of the second kind ends the episode without reward, like a grasp that fails.
 Every step is saved (agent .npz + world .npz, both atomic), so a killed run resumes with --resume.
 Writes per learner and repetition `<learner>_<rep>.npz` logs, `summary.json` and `figures.png`.
 """
@@ -105,16 +107,19 @@ def candidates(grid, seg, rng):
 
 
 def object_ari(segmentation_ids, labels, scene):
+  """ARI of the segmentation on the pixels of objects and walls; touching walls are one object
+  (clutter.wall_groups), as the depth image shows them."""
   gt = np.full(segmentation_ids.shape, -1)
   for i, g in enumerate(scene.object_geoms):
     gt[segmentation_ids == g] = i
-  for j in range(len(scene.walls)):
-    gt[segmentation_ids == scene.model.geom(f"wall{j}").id] = 100 + j
+  for j, group in enumerate(clutter.wall_groups(scene)):
+    gt[segmentation_ids == scene.model.geom(f"wall{j}").id] = 100 + group
   on = gt.ravel() >= 0
   return sg.adjusted_rand_index(gt.ravel()[on], labels[on]) if on.any() else np.nan
 
 
-LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "num_candidates")
+LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "left_corridor",
+            "num_candidates")
 
 
 def run_one(learner, rep, steps, out):
@@ -147,27 +152,29 @@ def run_one(learner, rep, steps, out):
     reward = 0.0 if a is None else (world.exec.grasp(a) if isinstance(a, pr.Grasp)
                                     else world.exec.push(a))
     cleared = bool(world.exec.removed.all())
-    if cleared:
+    left = bool(np.any(clutter.left_corridor(world.exec.object_positions()) & ~world.exec.removed))
+    if cleared or left:
       world.exec.reset()
     for name, value in zip(LOG_KEYS, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                       decision_s, object_ari(seg_ids, seg.labels, world.scene),
-                                      cleared, len(actions))):
+                                      cleared, left, len(actions))):
       log[name].append(value)
     states.append(world.exec.state())
     write_npz(world_path, dict(states=np.asarray(states), **{k2: np.asarray(v) for k2, v in log.items()}))
-    agent.observe(reward, terminal=int(types[k]) == kr.GRASP)
+    agent.observe(reward, terminal=int(types[k]) == kr.GRASP or left)
     print(f"{learner} rep {rep} t {t:3d} {'grasp' if types[k] == kr.GRASP else 'push '} "
           f"r {reward:.0f} q {log['predicted'][-1]:.2f} {decision_s:.2f}s ari {log['ari'][-1]:.2f} "
           f"eps {np.round(agent.eps, 3)}", flush=True)
   return {k2: np.asarray(v) for k2, v in log.items()}
 
 
-def empirical_values(rewards, types, gamma=GAMMA):
-  """Discounted return of each step within its episode (pushes until a grasp)."""
+def empirical_values(rewards, types, left, gamma=GAMMA):
+  """Discounted return of each step within its episode (pushes until a grasp or until an object
+  leaves the corridor)."""
   out = np.zeros(len(rewards))
   acc = 0.0
   for i in range(len(rewards) - 1, -1, -1):
-    acc = rewards[i] + (0.0 if types[i] == kr.GRASP else gamma * acc)
+    acc = rewards[i] + (0.0 if types[i] == kr.GRASP or left[i] else gamma * acc)
     out[i] = acc
   return out
 
@@ -183,7 +190,7 @@ def figures(logs, steps, out):
     r = np.stack([run["reward"] for run in runs])
     avg = np.stack([np.convolve(x, np.ones(20), "full")[:steps] / np.minimum(np.arange(1, steps + 1), 20) for x in r])
     regret = (optimal[None] - np.cumsum(r, 1)) / np.arange(1, steps + 1)
-    err = np.stack([np.abs(run["predicted"] - empirical_values(run["reward"], run["type"])) for run in runs])
+    err = np.stack([np.abs(run["predicted"] - empirical_values(run["reward"], run["type"], run["left_corridor"])) for run in runs])
     t = np.arange(1, steps + 1)
     for ax, y, name in zip(axes, (avg, regret, err), ("avg reward (last 20)", "regret", "prediction error")):
       ax.plot(t, y.mean(0), label=learner)
@@ -192,6 +199,9 @@ def figures(logs, steps, out):
     cleared = [int(np.any(run["cleared"][:100])) for run in runs]
     summary[learner] = dict(cleared_within_100=int(sum(cleared)), repetitions=len(runs),
                             total_reward=[float(x.sum()) for x in r],
+                            clearing_steps=[(np.where(run["cleared"])[0] + 1).tolist() for run in runs],
+                            left_corridor_steps=[(np.where(run["left_corridor"])[0] + 1).tolist()
+                                                 for run in runs],
                             mean_decision_s=float(np.mean([run["decision_s"][1:].mean() for run in runs])),
                             mean_ari=float(np.nanmean([run["ari"].mean() for run in runs])))
   axes[0].legend()

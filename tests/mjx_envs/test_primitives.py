@@ -1,5 +1,7 @@
 """Grasp and push primitives on the native MuJoCo Panda (mjx_envs.primitives)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -57,3 +59,37 @@ def test_state_round_trip(free_box):
   ex.set_state(state)
   np.testing.assert_array_equal(ex.data.qpos, qpos)
   np.testing.assert_array_equal(ex.state(), state)
+
+
+def test_pipe_at_the_corridor_front_is_graspable_and_pushed_on_leaves_it():
+  # the closed corridor's trap: a pipe resting against a front wall could not be grasped
+  ex = pr.Executor(clutter.paper_scene())
+  rng = np.random.default_rng()
+  q = ex.scene.initial_qpos()
+  box, pipe = ex.scene.object_qpos
+  q[box] += 0.09  # where the box push leaves it
+  q[pipe] = clutter.CORRIDOR_END_X - clutter.PIPE_RADIUS - rng.uniform(0.0, 0.01)
+  ex.reset(q)
+  at = ex.object_positions()
+  assert not clutter.left_corridor(at).any()
+  state = ex.state()
+  assert ex.grasp(pr.Grasp((*at[1, :2], 0.06), 0.0)) == 1.0
+  ex.set_state(state)
+  ex.push(pr.Push((*at[1, :2], 0.06), 0.0, clutter.PIPE_RADIUS))
+  assert clutter.left_corridor(ex.object_positions()).tolist() == [False, True]
+
+
+def test_wall_groups_join_touching_walls():
+  rng = np.random.default_rng()
+  x = rng.uniform(0.4, 0.6)
+  wall = lambda pos, size: clutter.Shape("box", size, pos)
+  walls = (wall((x, 0.0, 0.02), (0.01, 0.1, 0.02)),          # touches the next one's end
+           wall((x + 0.11, 0.11, 0.02), (0.1, 0.01, 0.02)),
+           wall((x + 0.11, -0.3, 0.02), (0.1, 0.01, 0.02)),   # apart
+           # rotated 90 deg about z: its 0.1 m half length lies along y, touching the first wall
+           wall((x - 0.02, -0.2, 0.02), (0.1, 0.01, 0.02)))
+  walls = walls[:3] + (dataclasses.replace(walls[3], quat=(np.cos(np.pi / 4), 0, 0,
+                                                            np.sin(np.pi / 4))),)
+  scene = clutter.build((), walls)
+  group = clutter.wall_groups(scene)
+  assert group[0] == group[1] == group[3] != group[2]
