@@ -153,14 +153,15 @@ def _grid_cells(h, w, stride):
 
 def supervoxels(points, normals, mask, image_shape, *, stride=6, resolution=0.02,
                 plane_weight=0.002, normal_weight=0.5, iterations=5, min_points=4,
-                max_distance=12.0):
+                max_distance=12.0, max_gap=0.015):
   """Local k-means of the masked points into supervoxels (after VCCS, Papon et al. 2013).
 
   Seeds start at one point per stride x stride image cell; a point joins the nearest seed of
   the 3 x 3 cells around its own, under the distance
       |p - c|^2 / resolution^2 + (n_c.(p - c))^2 / plane_weight^2 + |n - n_c|^2 / normal_weight^2,
   whose plane term keeps points off the seed's tangent plane (another object's surface across a
-  depth step) out of it.
+  depth step) out of it. A supervoxel then keeps only its largest connected part (see
+  `largest_connected_part`).
 
   Args:
     points, normals: [P, 3]; mask: [P] bool, the points to cluster.
@@ -171,6 +172,9 @@ def supervoxels(points, normals, mask, image_shape, *, stride=6, resolution=0.02
     min_points: supervoxels with fewer points are dropped (their points unlabelled).
     max_distance: points farther than this (in the units of the distance) from every seed
       around them stay unlabelled.
+    max_gap: [m] neighbouring pixels farther apart than this in 3D are not connected. Wider than
+      the graph's: on a steep flank (the pipe's) neighbouring pixels lie over 6 mm apart, and two
+      objects a gap apart are kept apart by the unlabelled support pixels between them.
 
   Returns:
     (labels [P] int or -1, valid [S] bool, centers [S, 3], normals [S, 3], counts [S]).
@@ -211,11 +215,47 @@ def supervoxels(points, normals, mask, image_shape, *, stride=6, resolution=0.02
   labels = assign(seeded.astype(jnp.float32), points[seed_pixel], normals[seed_pixel])
   for _ in range(iterations):
     labels = assign(*update(labels))
+  labels = largest_connected_part(points.reshape(h, w, 3), labels, s, max_gap=max_gap,
+                                  iterations=6 * stride)
   count, center, normal = update(labels)
   valid = count >= min_points
   labels = jnp.where((labels >= 0) & valid[jnp.maximum(labels, 0)], labels, -1)
   count, center, normal = update(labels)
   return labels, count > 0, center, normal, count
+
+
+def largest_connected_part(grid, labels, num_supervoxels, *, max_gap, iterations):
+  """[P] labels with each supervoxel cut down to its largest connected part; the rest -1.
+
+  VCCS grows supervoxels through adjacent voxels, so each is connected; the k-means above is not,
+  and one supervoxel could take points of two surfaces a gap apart (the flank of the pipe and the
+  top of a wall 12 mm beside it, whose distances to the centre, plane and normal are all small),
+  which fused the two objects. Connected: 4-neighbour pixels of the supervoxel within `max_gap`
+  [m] in 3D, found by propagating the smallest pixel index `iterations` times (at least a
+  supervoxel's diameter in pixels).
+  """
+  h, w, _ = grid.shape
+  lab = labels.reshape(h, w)
+  none = h * w
+  right = (lab[:, :-1] >= 0) & (lab[:, :-1] == lab[:, 1:]) & (
+      jnp.linalg.norm(grid[:, :-1] - grid[:, 1:], axis=-1) < max_gap)
+  down = (lab[:-1] >= 0) & (lab[:-1] == lab[1:]) & (
+      jnp.linalg.norm(grid[:-1] - grid[1:], axis=-1) < max_gap)
+
+  def spread(_, root):
+    out = root.at[:, :-1].min(jnp.where(right, root[:, 1:], none))
+    out = out.at[:, 1:].min(jnp.where(right, root[:, :-1], none))
+    out = out.at[:-1].min(jnp.where(down, root[1:], none))
+    return out.at[1:].min(jnp.where(down, root[:-1], none))
+
+  start = jnp.where(lab >= 0, jnp.arange(h * w).reshape(h, w), none)
+  root = jax.lax.fori_loop(0, iterations, spread, start).reshape(-1)
+  on = labels >= 0
+  size = jax.ops.segment_sum(on.astype(jnp.int32), jnp.where(on, root, 0), h * w)[
+      jnp.where(on, root, 0)]
+  sv = jnp.where(on, labels, 0)
+  largest = jax.ops.segment_max(jnp.where(on, size, 0), sv, num_supervoxels)[sv]
+  return jnp.where(on & (size == largest), labels, -1)
 
 
 def supervoxel_graph(grid, labels, num_supervoxels, *, max_gap=0.006):
