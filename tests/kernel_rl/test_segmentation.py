@@ -54,3 +54,30 @@ def test_adjusted_rand_index_against_pair_counting(rng):
   reference = (n11 - expected) / (0.5 * (same_a.sum() + same_b.sum()) - expected)
   np.testing.assert_allclose(sg.adjusted_rand_index(a, b), reference, rtol=1e-9)
   assert sg.adjusted_rand_index(a, a + 5) == 1.0
+
+
+def test_largest_connected_part_against_scipy_labelling(rng):
+  from scipy import ndimage
+  h, w = 24, 20
+  v, u = np.mgrid[0:h, 0:w]
+  grid = np.stack([0.005 * u, 0.005 * v, np.zeros((h, w))], -1).astype(np.float32)
+  # random blocky supervoxel labels with holes (-1): each label is split into several parts
+  labels = rng.integers(-1, 4, (h // 4, w // 4)).repeat(4, 0).repeat(4, 1)
+  labels[rng.random((h, w)) < 0.15] = -1
+  # a depth step wider than the gap cuts the grid: neighbours across it are not connected
+  step = int(rng.integers(5, 15))
+  grid[:, step:, 2] += 0.05
+  out = np.asarray(sg.largest_connected_part(grid, labels.reshape(-1), 4, max_gap=0.015,
+                                             iterations=h * w))
+  expect = np.full((h, w), -1)
+  for s in range(4):
+    parts, n = np.zeros((h, w), int), 0
+    for side in (u < step, u >= step):  # 4-connected parts on each side of the step
+      p, k = ndimage.label((labels == s) & side)
+      parts[p > 0] = p[p > 0] + n
+      n += k
+    if n:
+      sizes = np.bincount(parts.ravel(), minlength=n + 1)[1:]
+      expect[np.isin(parts, 1 + np.flatnonzero(sizes == sizes.max()))] = s
+  assert np.any((labels.reshape(-1) >= 0) & (expect.reshape(-1) < 0))  # some part was cut
+  np.testing.assert_array_equal(out, expect.reshape(-1))
