@@ -190,7 +190,9 @@ def figures(logs, steps, out):
     r = np.stack([run["reward"] for run in runs])
     avg = np.stack([np.convolve(x, np.ones(20), "full")[:steps] / np.minimum(np.arange(1, steps + 1), 20) for x in r])
     regret = (optimal[None] - np.cumsum(r, 1)) / np.arange(1, steps + 1)
-    err = np.stack([np.abs(run["predicted"] - empirical_values(run["reward"], run["type"], run["left_corridor"])) for run in runs])
+    err = np.stack([np.abs(run["predicted"] - empirical_values(run["reward"], run["type"],
+                                                               run["left_corridor"]))
+                    for run in runs])
     t = np.arange(1, steps + 1)
     for ax, y, name in zip(axes, (avg, regret, err), ("avg reward (last 20)", "regret", "prediction error")):
       ax.plot(t, y.mean(0), label=learner)
@@ -199,7 +201,8 @@ def figures(logs, steps, out):
     cleared = [int(np.any(run["cleared"][:100])) for run in runs]
     summary[learner] = dict(cleared_within_100=int(sum(cleared)), repetitions=len(runs),
                             total_reward=[float(x.sum()) for x in r],
-                            clearing_steps=[(np.where(run["cleared"])[0] + 1).tolist() for run in runs],
+                            clearing_steps=[(np.where(run["cleared"])[0] + 1).tolist()
+                                            for run in runs],
                             left_corridor_steps=[(np.where(run["left_corridor"])[0] + 1).tolist()
                                                  for run in runs],
                             mean_decision_s=float(np.mean([run["decision_s"][1:].mean() for run in runs])),
