@@ -80,8 +80,11 @@ def random_actions(seed):
   return lambda env, state, e: rng.uniform(-1.0, 1.0, env.action_size)
 
 
-@pytest.mark.parametrize("name,backend", [(n, "native") for n in mjx_envs.registered()] +
-                         [(n, "mjx") for n in MJX_TASKS])
+# The Panda tasks (every registered task with a physics backend; ppo's toy point_reach has none).
+PANDA_TASKS = [n for n in mjx_envs.registered() if hasattr(mjx_envs.default_config(n), "backend")]
+
+
+@pytest.mark.parametrize("name,backend", [(n, "native") for n in PANDA_TASKS] + [(n, "mjx") for n in MJX_TASKS])
 def test_full_episode_under_jit_vmap(name, backend, compiled):
   """Env 0 acts at random, env 1 does nothing, for a whole episode: finite observations of a fixed
   size, `success` and every reward term in the metrics, reward = sum of scaled terms, stable
