@@ -41,8 +41,9 @@ class PPOConfig:
   activation: Activation = "tanh"
   """Hidden activation."""
   network: Network = "mlp"
-  """'mlp', or 'cnn' for image observations: a NatureCNN encoder of the image, its features joined
-  with the vector part of the observation, before the hidden layers (see ppo.networks)."""
+  """'mlp', or 'cnn' for image observations: a NatureCNN encoder of the image, shared by actor and
+  critic, its features joined with the vector part of the observation before the hidden layers
+  (see ppo.networks)."""
   cnn_layers: tuple[tuple[int, int, int], ...] = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
   """With network='cnn': (features, kernel, stride) of each convolution (default: NatureCNN)."""
   cnn_features: int = 256

@@ -1,13 +1,14 @@
 """Actor and critic networks and the Gaussian policy (SB3's MlpPolicy / MultiInputPolicy for Box
 actions).
 
-`network="mlp"`: each of actor and critic is an MLP over the (normalised) observation vector.
-`network="cnn"`, for observations that end with an image (the env's `image_shape`): each of actor
-and critic is SB3's CombinedExtractor followed by its MLP: the image goes through a NatureCNN
+`network="mlp"`: separate actor and critic MLPs over the (normalised) observation vector.
+`network="cnn"`, for observations that end with an image (the env's `image_shape`): SB3's
+MultiInputPolicy. A CombinedExtractor (`ObservationEncoder`) sends the image through a NatureCNN
 (Mnih et al. 2015: conv 32 8x8 /4, 64 4x4 /2, 64 3x3 /1, ReLU, then a ReLU dense layer of
-`cnn_features` = 256), the vector part passes through as it is, and their concatenation feeds the
-hidden layers and the head. The actor and critic have separate encoders (SB3's
-share_features_extractor=False), keeping the two parameter sets apart as with the MLP.
+`cnn_features` = 256) and joins its features with the vector part as it is; the encoder is shared
+by actor and critic (SB3's default share_features_extractor=True, so the value loss trains it too)
+and separate actor and critic MLPs follow it. Its parameters are kept with the actor's
+(`params.actor = {'encoder': ..., 'head': ...}`).
 
 Action bounding, one scheme for loss and environment alike (as SB3): the policy is an *unsquashed*
 diagonal Gaussian N(mu(s), exp(log_std)); the raw sample u is what is stored and scored by the loss
@@ -108,15 +109,12 @@ class ImageEncoder(nn.Module):
     return jax.nn.relu(nn.Dense(self.features, kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x))
 
 
-class VisionMLP(nn.Module):
-  """An MLP over [CNN features of the image | the vector part] of observations [..., D] whose last
-  H * W * C entries are an [H, W, C] image (SB3's CombinedExtractor + MlpExtractor + head)."""
+class ObservationEncoder(nn.Module):
+  """[..., D] observations whose last H * W * C entries are an [H, W, C] image -> [..., F + V]:
+  the image's CNN features, then the V = D - H * W * C vector entries unchanged (SB3's
+  CombinedExtractor)."""
 
   image_shape: tuple[int, int, int]
-  hidden_sizes: Sequence[int]
-  output_size: int
-  output_gain: float
-  activation: str = "tanh"
   cnn_layers: Sequence[tuple[int, int, int]] = NATURE_CNN
   cnn_features: int = 256
 
@@ -128,8 +126,7 @@ class VisionMLP(nn.Module):
     vector = flat[:, :flat.shape[-1] - pixels]
     image = flat[:, flat.shape[-1] - pixels:].reshape((-1,) + tuple(self.image_shape))
     features = jnp.concatenate([ImageEncoder(self.cnn_layers, self.cnn_features)(image), vector], -1)
-    out = MLP(self.hidden_sizes, self.output_size, self.output_gain, self.activation)(features)
-    return out.reshape(batch + (self.output_size,))
+    return features.reshape(batch + (features.shape[-1],))
 
 
 @struct.dataclass
@@ -143,24 +140,39 @@ class PolicyParams:
 
 @dataclasses.dataclass(frozen=True)
 class Networks:
-  """The actor-critic's modules: separate actor and critic (thesis §2.5, SB3 net_arch pi/vf)."""
+  """The actor-critic's modules: separate actor and critic heads (thesis §2.5, SB3 net_arch pi/vf),
+  after an optional `encoder` shared by both (network='cnn')."""
 
   actor: nn.Module
   critic: nn.Module
+  encoder: nn.Module | None = None
 
   def init(self, key: jax.Array, observation_size: int, log_std_init: jax.Array) -> PolicyParams:
     actor_key, critic_key = jax.random.split(key)
     dummy = jnp.zeros((observation_size,))
     log_std = jnp.full((self.actor.output_size,), log_std_init, jnp.float32)
-    return PolicyParams(self.actor.init(actor_key, dummy), self.critic.init(critic_key, dummy), log_std)
+    if self.encoder is None:
+      return PolicyParams(self.actor.init(actor_key, dummy), self.critic.init(critic_key, dummy), log_std)
+    encoder = self.encoder.init(jax.random.fold_in(key, 2), dummy)
+    features = self.encoder.apply(encoder, dummy)
+    actor = {"encoder": encoder, "head": self.actor.init(actor_key, features)}
+    return PolicyParams(actor, self.critic.init(critic_key, features), log_std)
+
+  def _inputs(self, params: PolicyParams, obs: jax.Array):
+    """(actor head params, head input) for observations [..., D]."""
+    if self.encoder is None:
+      return params.actor, obs
+    return params.actor["head"], self.encoder.apply(params.actor["encoder"], obs)
 
   def policy(self, params: PolicyParams, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Gaussian mean [..., A] and log-std [A] for normalised observations [..., D]."""
-    return self.actor.apply(params.actor, obs), params.log_std
+    head, x = self._inputs(params, obs)
+    return self.actor.apply(head, x), params.log_std
 
   def value(self, params: PolicyParams, obs: jax.Array) -> jax.Array:
     """V(s) [...] for normalised observations [..., D]."""
-    return self.critic.apply(params.critic, obs)[..., 0]
+    _, x = self._inputs(params, obs)
+    return self.critic.apply(params.critic, x)[..., 0]
 
 
 def make_networks(
@@ -173,24 +185,24 @@ def make_networks(
     cnn_features: int = 256,
 ) -> Networks:
   """The actor and critic of `network` ('mlp' or 'cnn'; 'cnn' needs the env's `image_shape`)."""
-  hidden_sizes = tuple(hidden_sizes)
-  if network == "mlp":
-    return Networks(
-        actor=MLP(hidden_sizes, action_size, output_gain=0.01, activation=activation),
-        critic=MLP(hidden_sizes, 1, output_gain=1.0, activation=activation),
-    )
-  if network != "cnn":
+  if network not in ("mlp", "cnn"):
     raise ValueError(f"network must be 'mlp' or 'cnn', got {network!r}")
-  if image_shape is None:
-    raise ValueError("network='cnn' needs observations with an image (the env's image_shape is None; "
-                     "a Panda task gives one with obs_mode='vision')")
-  image_shape = tuple(int(v) for v in image_shape)
-  cnn_layers = tuple(tuple(int(v) for v in layer) for layer in cnn_layers)
-  if min(conv_output_size(image_shape[0], cnn_layers), conv_output_size(image_shape[1], cnn_layers)) < 1:
-    raise ValueError(f"images of {image_shape[:2]} are too small for the convolutions {cnn_layers}")
-  vision = lambda size, gain: VisionMLP(image_shape, hidden_sizes, size, gain, activation, cnn_layers,
-                                        int(cnn_features))
-  return Networks(actor=vision(action_size, 0.01), critic=vision(1, 1.0))
+  encoder = None
+  if network == "cnn":
+    if image_shape is None:
+      raise ValueError("network='cnn' needs observations with an image (the env's image_shape is None; "
+                       "a Panda task gives one with obs_mode='vision')")
+    image_shape = tuple(int(v) for v in image_shape)
+    cnn_layers = tuple(tuple(int(v) for v in layer) for layer in cnn_layers)
+    if min(conv_output_size(image_shape[0], cnn_layers), conv_output_size(image_shape[1], cnn_layers)) < 1:
+      raise ValueError(f"images of {image_shape[:2]} are too small for the convolutions {cnn_layers}")
+    encoder = ObservationEncoder(image_shape, cnn_layers, int(cnn_features))
+  hidden_sizes = tuple(hidden_sizes)
+  return Networks(
+      actor=MLP(hidden_sizes, action_size, output_gain=0.01, activation=activation),
+      critic=MLP(hidden_sizes, 1, output_gain=1.0, activation=activation),
+      encoder=encoder,
+  )
 
 
 def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, x: jax.Array) -> jax.Array:

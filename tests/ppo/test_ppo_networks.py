@@ -25,12 +25,12 @@ def _conv_valid(x, kernel, bias, stride):
   return out
 
 
-def _numpy_forward(params, obs, image_shape, layers, activation=np.tanh):
-  p = params["params"]
+def _numpy_forward(encoder, head, obs, image_shape, layers, activation=np.tanh):
+  """The encoder (NatureCNN-style convolutions, ReLU dense, then the vector part) and an MLP head."""
   pixels = int(np.prod(image_shape))
   vector, image = obs[:, :-pixels], obs[:, -pixels:].reshape((-1,) + image_shape)
   x = image
-  enc = p["ImageEncoder_0"]
+  enc = encoder["params"]["ImageEncoder_0"]
   for i, (_, _, stride) in enumerate(layers):
     conv = enc[f"Conv2D_{i}"]
     x = np.maximum(_conv_valid(x, np.asarray(conv["kernel"]), np.asarray(conv["bias"]), stride), 0)
@@ -38,7 +38,7 @@ def _numpy_forward(params, obs, image_shape, layers, activation=np.tanh):
   dense = enc["Dense_0"]
   x = np.maximum(x @ np.asarray(dense["kernel"]) + np.asarray(dense["bias"]), 0)
   x = np.concatenate([x, vector], -1)
-  mlp = p["MLP_0"]
+  mlp = head["params"]
   names = sorted(mlp, key=lambda s: int(s.split("_")[1]))
   for name in names[:-1]:
     x = activation(x @ np.asarray(mlp[name]["kernel"]) + np.asarray(mlp[name]["bias"]))
@@ -46,23 +46,30 @@ def _numpy_forward(params, obs, image_shape, layers, activation=np.tanh):
 
 
 def test_cnn_matches_a_numpy_forward_pass():
+  """Actor and critic heads over one shared encoder, against NumPy."""
   image_shape, layers = (20, 18, 3), ((4, 5, 2), (6, 3, 2))
   networks = make_networks(2, (7,), "tanh", "cnn", image_shape, layers, cnn_features=9)
   size = 4 + int(np.prod(image_shape))
   seed = int(np.random.default_rng().integers(1 << 30))
   params = networks.init(jax.random.PRNGKey(seed), size, 0.0)
-  params = params.replace(actor=jax.tree.map(lambda x: x + 0.1, params.actor))  # non-zero biases, head
+  shift = lambda tree: jax.tree.map(lambda x: x + 0.1, tree)  # non-zero biases and heads
+  params = params.replace(actor=shift(params.actor), critic=shift(params.critic))
+  assert set(params.actor) == {"encoder", "head"} and "encoder" not in params.critic
   obs = np.random.default_rng(seed).normal(size=(3, size)).astype(np.float32)
+  encoder = params.actor["encoder"]
   mean, _ = networks.policy(params, jnp.asarray(obs))
-  np.testing.assert_allclose(mean, _numpy_forward(params.actor, obs, image_shape, layers), rtol=2e-4,
-                             atol=2e-5)
+  np.testing.assert_allclose(mean, _numpy_forward(encoder, params.actor["head"], obs, image_shape, layers),
+                             rtol=2e-4, atol=2e-5)
   value = networks.value(params, jnp.asarray(obs))
-  np.testing.assert_allclose(value, _numpy_forward(params.critic, obs, image_shape, layers)[:, 0],
+  np.testing.assert_allclose(value, _numpy_forward(encoder, params.critic, obs, image_shape, layers)[:, 0],
                              rtol=2e-4, atol=2e-5)
   # Leading batch axes [T, B, D] and a single observation [D] give the same numbers.
   stacked, _ = networks.policy(params, jnp.asarray(obs).reshape(1, 3, size))
   np.testing.assert_allclose(stacked[0], mean, rtol=1e-6)
   np.testing.assert_allclose(networks.policy(params, jnp.asarray(obs[1]))[0], mean[1], rtol=1e-5)
+  # The value loss reaches the shared encoder.
+  grads = jax.grad(lambda p: networks.value(p, jnp.asarray(obs)).sum())(params)
+  assert np.abs(np.asarray(grads.actor["encoder"]["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])).max() > 0
 
 
 def test_make_networks_errors():
@@ -117,7 +124,7 @@ def test_ppo_trains_a_cnn_on_a_vision_task():
     assert np.all(np.isfinite(np.asarray(metrics[name]))), name
   assert state.obs_stats.mean.shape == (32,)  # the robot part only; pixels are not normalised
   initial = jax.jit(trainer.init)(key, ppo.HParams()).params
-  conv = lambda p: np.asarray(p.actor["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])
+  conv = lambda p: np.asarray(p.actor["encoder"]["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])
   assert not np.allclose(conv(state.params), conv(initial))  # the encoder learnt
 
 
