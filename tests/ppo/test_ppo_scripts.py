@@ -22,7 +22,8 @@ def _cli(*args, **kwargs):
     "script, flags",
     [("scripts/sweep.py", ["--ent-coefs", "--clip-ranges", "--seeds", "--total-steps", "--num-envs", "--resume"]),
      ("scripts/evaluate.py", ["--policy", "--episodes"]),
-     ("benchmarks/ppo_throughput.py", ["--json", "--quick", "--task"])],
+     ("benchmarks/ppo_throughput.py", ["--json", "--quick", "--task", "--network", "--task-options"]),
+     ("benchmarks/render_throughput.py", ["--json", "--quick", "--batch", "--sizes", "--methods"])],
 )
 def test_help(script, flags):
   result = _cli(script, "--help", timeout=60)
