@@ -23,7 +23,10 @@ def _cli(*args, **kwargs):
     [("scripts/sweep.py", ["--ent-coefs", "--clip-ranges", "--seeds", "--total-steps", "--num-envs", "--resume"]),
      ("scripts/evaluate.py", ["--policy", "--episodes"]),
      ("benchmarks/ppo_throughput.py", ["--json", "--quick", "--task", "--network", "--task-options"]),
-     ("benchmarks/render_throughput.py", ["--json", "--quick", "--batch", "--sizes", "--methods"])],
+     ("benchmarks/render_throughput.py", ["--json", "--quick", "--batch", "--sizes", "--methods"]),
+     # SB3's script and benchmark import SB3 only once they run: --help works without the extra.
+     ("scripts/sb3_train.py", ["--total-steps", "--num-envs", "--ent-coef", "--eval-envs"]),
+     ("benchmarks/sb3_comparison.py", ["--json", "--quick", "--chunks", "--reward-factor"])],
 )
 def test_help(script, flags):
   result = _cli(script, "--help", timeout=60)
