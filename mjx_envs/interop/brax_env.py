@@ -42,6 +42,7 @@ import jax.numpy as jnp
 from brax import envs as brax_envs
 
 import mjx_envs
+from mjx_envs.interop import resolve_task
 
 _TRAINER_NEEDS = (
     "Brax's trainers (brax.training.agents.*.train, brax 0.14) call jax.device_put_replicated, which "
@@ -81,14 +82,6 @@ def require_brax_trainer() -> None:
     raise RuntimeError(_TRAINER_NEEDS.format(version=jax.__version__))
 
 
-def _make(task: str | mjx_envs.Env, options: dict[str, Any]) -> mjx_envs.Env:
-  if isinstance(task, str):
-    return mjx_envs.make(task, **options)
-  if options:
-    raise ValueError("task options are given to mjx_envs.make: pass a task name, not an Env, with them")
-  return task
-
-
 def _our_state(state: brax_envs.State, truncated: jax.Array) -> mjx_envs.State:
   physics = state.pipeline_state
   return mjx_envs.State(physics["data"], state.obs, state.reward, state.done, truncated,
@@ -108,7 +101,7 @@ class BraxEnv(brax_envs.Env):
   """
 
   def __init__(self, task: str | mjx_envs.Env, **options):
-    self.task = _make(task, options)
+    self.task = resolve_task(task, options)
 
   def reset(self, rng: jax.Array) -> brax_envs.State:
     state = self.task.reset(rng)

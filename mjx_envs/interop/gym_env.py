@@ -30,20 +30,13 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 import mjx_envs
+from mjx_envs.interop import resolve_task
 
 
 def _spaces(env: mjx_envs.Env) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]:
   observation = gymnasium.spaces.Box(-np.inf, np.inf, (env.observation_size,), np.float32)
   action = gymnasium.spaces.Box(-1.0, 1.0, (env.action_size,), np.float32)
   return observation, action
-
-
-def _make(task: str | mjx_envs.Env, options: dict[str, Any]) -> mjx_envs.Env:
-  if isinstance(task, str):
-    return mjx_envs.make(task, **options)
-  if options:
-    raise ValueError("task options are given to mjx_envs.make: pass a task name, not an Env, with them")
-  return task
 
 
 def _seed_key(seed: int | None) -> jax.Array:
@@ -63,7 +56,7 @@ class GymEnv(gymnasium.Env):
   metadata = {"render_modes": []}
 
   def __init__(self, task: str | mjx_envs.Env, **options):
-    self.task = _make(task, options)
+    self.task = resolve_task(task, options)
     self.observation_space, self.action_space = _spaces(self.task)
     self._reset = jax.jit(self.task.reset)
     self._step = jax.jit(self.task.step)
@@ -110,7 +103,7 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
   metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
   def __init__(self, task: str | mjx_envs.Env, num_envs: int, **options):
-    self.task = _make(task, options)
+    self.task = resolve_task(task, options)
     self.batched = mjx_envs.BatchedEnv(self.task, num_envs)
     self.num_envs = self.batched.num_envs
     self.single_observation_space, self.single_action_space = _spaces(self.task)
