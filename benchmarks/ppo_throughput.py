@@ -5,8 +5,8 @@
     python benchmarks/ppo_throughput.py --task reach_random_cube --num-envs 256
     python benchmarks/ppo_throughput.py --task vision_extraction_any --network cnn --configs 1
 
-Each grid size is one `jit(vmap(vmap(run_chunk)))` program (configurations differ in ent_coef, one seed
-each). Compile time is reported apart; run time is the best of `--repeats` timed chunks after one warm-up
+Each grid size is one program, the sweep's own (`ppo.sweep.run_functions` on one device; configurations
+differ in ent_coef, one seed each). Compile time is reported apart; run time is the best of `--repeats` timed chunks after one warm-up
 chunk. The ratio column is the grid's total steps/s over the 1-configuration program's, measured in the
 same process.
 """
@@ -27,7 +27,8 @@ import tyro
 
 import mjx_envs
 import ppo
-from ppo.sweep import grid_functions
+from ppo import sharding
+from ppo.sweep import run_functions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,8 +69,8 @@ def bench_grid(env: mjx_envs.Env, cfg: BenchConfig, num_configs: int) -> dict:
   steps_per_update = cfg.num_envs * ppo_cfg.rollout_length(env.episode_length)
   trainer = ppo.make_train(env, ppo_cfg, cfg.updates * steps_per_update, updates_per_chunk=cfg.updates)
   hparams = ppo.stack_hparams([ppo.HParams(ent_coef=e) for e in np.linspace(0.0, 0.01, num_configs)])
-  keys = ppo.run_keys([0], num_configs)
-  init, run_chunk = grid_functions(trainer)
+  keys = ppo.run_keys([0], num_configs)[:, 0]  # one seed: run r = configuration r
+  init, run_chunk = run_functions(trainer, sharding.run_mesh(1))  # the sweep's program, on one device
 
   tic = time.perf_counter()
   state = jax.block_until_ready(init(keys, hparams))

@@ -158,11 +158,10 @@ def build_grid(cfg: SweepConfig) -> Grid:
   return Grid(configs=configs, hparams=stack_hparams(grid), seeds=seeds, labels=labels)
 
 
-def grid_functions(trainer: Trainer) -> tuple[Callable, Callable]:
-  """`init` and `run_chunk` vmapped over seeds (inner) and configurations (outer), jitted."""
-  init = jax.vmap(jax.vmap(trainer.init, in_axes=(0, None)), in_axes=(0, 0))
-  run_chunk = jax.vmap(jax.vmap(trainer.run_chunk, in_axes=(0, None)), in_axes=(0, 0))
-  return jax.jit(init), jax.jit(run_chunk, donate_argnums=0)
+def run_functions(trainer: Trainer, mesh: jax.sharding.Mesh) -> tuple[Callable, Callable]:
+  """The sweep's `init(keys, hparams)` and `run_chunk(state, hparams)` over runs [R, ...] split over
+  `mesh` (`sharding.parallel`; `run_chunk` donates its state)."""
+  return sharding.parallel(trainer.init, mesh), sharding.parallel(trainer.run_chunk, mesh, donate_argnums=0)
 
 
 @functools.lru_cache(maxsize=8)
@@ -173,9 +172,7 @@ def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, 
   `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`)."""
   env = mjx_envs.make(task, **json.loads(task_options))
   trainer = make_train(env, config, total_steps, updates_per_chunk)
-  init = sharding.parallel(trainer.init, mesh)
-  run_chunk = sharding.parallel(trainer.run_chunk, mesh, donate_argnums=0)
-  return env, trainer, init, run_chunk
+  return (env, trainer) + run_functions(trainer, mesh)
 
 
 @dataclasses.dataclass

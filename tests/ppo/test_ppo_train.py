@@ -1,12 +1,14 @@
 """The trainer: a sweep member equals the same run alone, chunks equal one scan, PPO learns point_reach."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import mjx_envs
 import ppo
-from ppo.sweep import grid_functions
+from ppo import sharding
+from ppo.sweep import run_functions
 
 SMALL = ppo.PPOConfig(num_envs=8, n_steps=32, n_epochs=3, num_minibatches=4)
 GRID = [
@@ -52,13 +54,18 @@ def test_sweep_member_equals_single_run(trainer, grid_run):
 
 
 def test_chunks_equal_one_scan(trainer, grid_run):
+  """The sweep's chunked program (runs [C * S] flattened, run r = c * S + s) equals one scan per run."""
   keys, hparams, straight_state, straight = grid_run
-  init, run_chunk = grid_functions(trainer)
-  state, chunks = init(keys, hparams), []
+  init, run_chunk = run_functions(trainer, sharding.run_mesh(1))
+  run_keys = keys.reshape(-1, keys.shape[-1])
+  run_hparams = jax.tree.map(lambda x: jnp.repeat(x, len(SEEDS)), hparams)
+  state, chunks = init(run_keys, run_hparams), []
   for _ in range(trainer.num_chunks):
-    state, metrics = run_chunk(state, hparams)
+    state, metrics = run_chunk(state, run_hparams)
     chunks.append(metrics)
-  chunked = {k: np.concatenate([m[k] for m in chunks], -1) for k in chunks[0]}
+  grid_shaped = lambda tree: jax.tree.map(lambda x: x.reshape((len(GRID), len(SEEDS)) + x.shape[1:]), tree)
+  state = grid_shaped(state)
+  chunked = {k: np.concatenate([grid_shaped(m)[k] for m in chunks], -1) for k in chunks[0]}
   _assert_trees_close((state.params, state.env_state.obs), (straight_state.params, straight_state.env_state.obs), 1e-6)
   _assert_trees_close(chunked, straight, 1e-6)
 
