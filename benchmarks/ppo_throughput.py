@@ -5,9 +5,9 @@
     python benchmarks/ppo_throughput.py --task reach_random_cube --num-envs 256
     python benchmarks/ppo_throughput.py --task vision_extraction_any --network cnn --configs 1
 
-Each grid size is one program, the sweep's own (`ppo.sweep.run_functions` on one device; configurations
-differ in ent_coef, one seed each). Compile time is reported apart; run time is the best of `--repeats` timed chunks after one warm-up
-chunk. The ratio column is the grid's total steps/s over the 1-configuration program's, measured in the
+Each grid size is one program, the sweep's own (`ppo.sweep.run_functions` on one device;
+configurations differ in ent_coef, one seed each). Compile time is reported apart; run time is the best
+of `--repeats` timed chunks after one warm-up chunk. The ratio column is the grid's total steps/s over the 1-configuration program's, measured in the
 same process.
 """
 
