@@ -93,10 +93,9 @@ def main(argv=None):
   }
   print(json.dumps({k: v for k, v in result.items() if k != "progress"}, indent=1))
   if args.json:
-    tmp = args.json + ".tmp"
-    with open(tmp, "w") as f:
-      json.dump(result, f, indent=1)
-    os.replace(tmp, args.json)
+    from ppo import checkpoint  # pylint: disable=import-outside-toplevel
+
+    checkpoint.atomic_write(args.json, lambda f: json.dump(result, f, indent=1), mode="w")
   return result
 
 

@@ -32,7 +32,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 
 FULL_ENVS = (1, 16, 64, 256, 1024)
@@ -489,19 +488,9 @@ def print_table(rows, out=sys.stdout):
 
 
 def write_json(path, payload):
-  path = os.path.abspath(path)
-  directory = os.path.dirname(path)
-  os.makedirs(directory, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix=".env_throughput.", suffix=".json")
-  try:
-    with os.fdopen(fd, "w") as f:
-      json.dump(payload, f, indent=1)
-      f.write("\n")
-    os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
-    os.replace(tmp, path)
-  except BaseException:
-    os.unlink(tmp)
-    raise
+  from ppo import checkpoint  # pylint: disable=import-outside-toplevel
+
+  checkpoint.atomic_write(path, lambda f: f.write(json.dumps(payload, indent=1) + "\n"), mode="w")
 
 
 def main(argv=None):

@@ -27,7 +27,7 @@ import tyro
 
 import mjx_envs
 import ppo
-from ppo import sharding
+from ppo import checkpoint, sharding
 from ppo.sweep import run_functions
 
 
@@ -124,8 +124,7 @@ def main() -> None:
                    "machine": platform.machine(), "jax": jax.__version__},
         "rows": rows,
     }
-    cfg.json.parent.mkdir(parents=True, exist_ok=True)
-    cfg.json.write_text(json.dumps(record, indent=2))
+    checkpoint.atomic_write(cfg.json, lambda f: json.dump(record, f, indent=2), mode="w")
 
 
 if __name__ == "__main__":

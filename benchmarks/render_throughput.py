@@ -33,7 +33,6 @@ import pathlib
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout first
@@ -277,11 +276,9 @@ def main(argv=None):
                  "python": platform.python_version(), "xla_flags": os.environ.get("XLA_FLAGS", "")},
         "rows": rows,
     }
-    path = pathlib.Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as f:
-      json.dump(record, f, indent=2)
-    os.replace(f.name, path)
+    from ppo import checkpoint  # pylint: disable=import-outside-toplevel
+
+    checkpoint.atomic_write(args.json, lambda f: json.dump(record, f, indent=2), mode="w")
 
 
 if __name__ == "__main__":
