@@ -128,6 +128,17 @@ class Reference:
     self.pool.close()
 
 
+def interleaved_references(refs, num_envs, nstep):
+  """({threads: [seconds]}, run): each call of `run()` times every reference once more, a new seed each."""
+  samples = {nt: [] for nt in refs}
+
+  def run():
+    for nt, ref in refs.items():
+      samples[nt].append(ref.run(num_envs, nstep, seed=len(samples[nt])))
+
+  return samples, run
+
+
 def _compile(fn, *args):
   import jax  # pylint: disable=import-outside-toplevel
 
@@ -246,11 +257,7 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
     for num_envs in envs:
       steps = steps_for(num_envs, n_substeps, budget)
       nstep = steps * n_substeps
-      ref_samples = {nt: [] for nt in refs}
-
-      def reference():
-        for nt, ref in refs.items():
-          ref_samples[nt].append(ref.run(num_envs, nstep, seed=len(ref_samples[nt])))
+      ref_samples, reference = interleaved_references(refs, num_envs, nstep)
 
       for backend in backends:
         log(f"  {backend:7s} {label} {num_envs:5d} envs x {steps} steps ...")
@@ -305,11 +312,7 @@ def playground_rows(args, envs, repeats, budget, log):
   for num_envs in envs:
     steps = steps_for(num_envs, n_substeps, budget)
     nstep = steps * n_substeps
-    ref_samples = {nt: [] for nt in refs}
-
-    def reference():
-      for nt, ref in refs.items():
-        ref_samples[nt].append(ref.run(num_envs, nstep, seed=len(ref_samples[nt])))
+    ref_samples, reference = interleaved_references(refs, num_envs, nstep)
 
     def init(key):
       return jax.vmap(env.reset)(jax.random.split(key, num_envs))
