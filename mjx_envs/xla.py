@@ -68,13 +68,9 @@ def configure_cpu(num_devices: int | None = None) -> str:
     The resulting ``XLA_FLAGS`` string.
 
   Raises:
-    RuntimeError: if a JAX backend is already initialised (the flags would be silently ignored).
+    RuntimeError: if a JAX backend is already initialised and the flags would change (they would be
+      silently ignored); a repeated call that changes nothing is allowed.
   """
-  if _backends_initialised():
-    raise RuntimeError(
-        "configure_cpu() must run before the first JAX computation: XLA reads XLA_FLAGS once, "
-        "when its backend initialises."
-    )
   flags = os.environ.get("XLA_FLAGS", "").split()
   wanted = list(cpu_xla_flags())
   if num_devices is not None:
@@ -84,6 +80,11 @@ def configure_cpu(num_devices: int | None = None) -> str:
     name = flag.split("=")[0]
     if not any(f.split("=")[0] == name for f in flags):
       flags.append(flag)
+  if " ".join(flags) != os.environ.get("XLA_FLAGS", "") and _backends_initialised():
+    raise RuntimeError(
+        "configure_cpu() must run before the first JAX computation: XLA reads XLA_FLAGS once, "
+        "when its backend initialises."
+    )
   os.environ["XLA_FLAGS"] = " ".join(flags)
   host_devices = max([int(f.split("=")[1]) for f in flags if f.startswith(DEVICE_COUNT_FLAG + "=")] or [1])
   if host_devices > 1 and _jaxlib_version() < (0, 11) and "PJRT_NPROC" not in os.environ:

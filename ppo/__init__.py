@@ -15,7 +15,9 @@ from ppo.evaluate import load as load_policy
 from ppo.losses import gae, ppo_loss
 from ppo.networks import Networks, PolicyParams, make_networks
 from ppo.normalization import RunningStats
-from ppo.sweep import Grid, SweepConfig, SweepResult, build_grid, run_keys, run_sweep, summarize
+from ppo.sweep import (
+    Grid, PreparedSweep, SweepConfig, SweepResult, build_grid, prepare_sweep, run_keys, run_sweep, summarize,
+)
 from ppo.train import Rollout, Trainer, TrainState, make_train
 
 __all__ = [
@@ -25,6 +27,7 @@ __all__ = [
     "PPOConfig",
     "Policy",
     "PolicyParams",
+    "PreparedSweep",
     "Rollout",
     "RunningStats",
     "SweepConfig",
@@ -39,6 +42,7 @@ __all__ = [
     "make_networks",
     "make_train",
     "ppo_loss",
+    "prepare_sweep",
     "run_keys",
     "run_sweep",
     "stack_hparams",

@@ -185,10 +185,62 @@ class SweepResult:
   run_seconds: float
 
 
+@dataclasses.dataclass
+class PreparedSweep:
+  """A sweep's compiled programs, built by `prepare_sweep` before (or while something else) trains.
+
+  Compiling needs only the shapes and shardings of the train state, not its values, so a sweep can be
+  compiled in a background thread while another one trains (`scripts/curriculum.py` compiles the next
+  task this way): XLA compiles off the GIL, on the host's cores, while the device trains.
+  """
+
+  cfg: SweepConfig
+  grid: Grid
+  task_options: dict[str, Any]
+  layout: sharding.RunLayout
+  env: Any
+  trainer: Trainer
+  init: Callable  # jitted init(keys, hparams) over runs [padded_runs, ...]
+  run_chunk: Callable  # the compiled training chunk (state, hparams) -> (state, metrics); donates state
+  evaluate: Callable | None  # the compiled evaluation (params, obs_stats, keys), None when eval_episodes = 0
+  compile_seconds: float  # building the env and the trainer, tracing and compiling both programs
+
+
+def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
+  """Validates `cfg` and compiles its training chunk and (if `cfg.eval_episodes`) its evaluation, side by
+  side in two threads, from abstract inputs; nothing runs on the device. Raises ValueError on a bad grid."""
+  tic = time.perf_counter()
+  grid = build_grid(cfg)
+  task_options = _task_options(cfg)
+  layout = sharding.RunLayout(sharding.run_mesh(cfg.devices), len(grid.configs) * len(grid.seeds))
+  env, trainer, init, run_chunk = _program(
+      cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
+      layout.mesh,
+  )
+  # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
+  spec = lambda x: jax.ShapeDtypeStruct((layout.padded_runs,) + x.shape[1:], x.dtype, sharding=layout.sharding,
+                                        weak_type=getattr(x, "weak_type", False))
+  keys = jax.tree.map(spec, _runs(grid.keys()))
+  hparams = jax.tree.map(lambda x: spec(np.repeat(x, len(grid.seeds))), grid.hparams)
+  state = jax.tree.map(spec, jax.eval_shape(init, keys, hparams))
+  evaluate = None
+  if cfg.eval_episodes > 0:
+    evaluate = sharding.parallel(
+        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
+    )
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
+    eval_job = evaluate and pool.submit(lambda: evaluate.lower(state.params, state.obs_stats, keys).compile())
+    compiled, evaluate = train_job.result(), eval_job and eval_job.result()
+  return PreparedSweep(cfg, grid, task_options, layout, env, trainer, init, compiled, evaluate,
+                       time.perf_counter() - tic)
+
+
 def run_sweep(
     cfg: SweepConfig,
     progress: bool = True,
     on_chunk: Callable[[int], None] | None = None,
+    prepared: PreparedSweep | None = None,
 ) -> SweepResult:
   """Trains the grid of `cfg` chunk by chunk into `cfg.out` (see the module docstring).
 
@@ -196,18 +248,18 @@ def run_sweep(
     cfg: the sweep.
     progress: show a rich progress bar.
     on_chunk: called with the number of chunks done after each chunk's files are written.
+    prepared: `prepare_sweep(cfg)` done beforehand (e.g. while another sweep trained); compiled here if
+      None. Its compile time is then reported in `compile_seconds` although it overlapped something else.
   """
-  grid = build_grid(cfg)
-  task_options = _task_options(cfg)
+  if prepared is None:
+    prepared = prepare_sweep(cfg)
+  elif prepared.cfg != cfg:
+    raise ValueError(f"prepared is the program of another sweep ({prepared.cfg.task}), not of this one ({cfg.task})")
+  grid, layout, trainer = prepared.grid, prepared.layout, prepared.trainer
   shape = (len(grid.configs), len(grid.seeds))
-  layout = sharding.RunLayout(sharding.run_mesh(cfg.devices), math.prod(shape))
-  env, trainer, init, run_chunk = _program(
-      cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
-      layout.mesh,
-  )
   writer = sharding.is_writer()
   out = pathlib.Path(cfg.out)
-  config_record = _config_record(cfg, trainer, grid, task_options, layout)
+  config_record = _config_record(cfg, trainer, grid, prepared.task_options, layout)
   resuming = _prepare_out_dir(out, cfg, config_record, write=writer)
 
   # Host arrays of every run, [R, ...]: run r = (c, s) = divmod(r, S).
@@ -222,21 +274,11 @@ def run_sweep(
     host_state, history, chunks_done = checkpoint.load_checkpoint(out / "checkpoint.npz", template)
     state = layout.shard(_runs(host_state))
   else:
-    state, history, chunks_done = init(layout.shard(keys), hparams), {}, 0
-  # The training chunk and (if asked for) the evaluation compile side by side, both before training:
-  # XLA compiles off the GIL, and a time budget then covers training alone.
-  evaluate = eval_keys = None
-  if cfg.eval_episodes > 0:
-    evaluate = sharding.parallel(
-        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
-    )
-    eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
-  with concurrent.futures.ThreadPoolExecutor(2) as pool:
-    train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
-    eval_job = evaluate and pool.submit(lambda: evaluate.lower(state.params, state.obs_stats, eval_keys).compile())
-    compiled = train_job.result()
-    evaluate = eval_job and eval_job.result()
-  compile_seconds = time.perf_counter() - start
+    state, history, chunks_done = prepared.init(layout.shard(keys), hparams), {}, 0
+  jax.block_until_ready(state)
+  compile_seconds = prepared.compile_seconds + time.perf_counter() - start
+  compiled, evaluate = prepared.run_chunk, prepared.evaluate
+  eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
 
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
@@ -281,7 +323,8 @@ def run_sweep(
     run_seconds += time.perf_counter() - tic
   if writer:
     checkpoint.write_json(out / "summary.json", summary)
-    _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, env, task_options)
+    _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared.env,
+                      prepared.task_options)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
 

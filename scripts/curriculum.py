@@ -7,12 +7,14 @@ For every task: a grid of entropy coefficients x clip ranges x seeds trained in 
 (`ppo.run_sweep`), then the deterministic policy of every run on fresh episodes. Each task's row is
 written atomically to `<results>/<task>.json` as soon as it finishes (success rate of each
 configuration as mean +- std over seeds, the best configuration, env steps, wall-clock including
-compilation, env steps/s, the device) with the command that regenerates it. `--time-budget` stops
+compilation, env steps/s, the device) with the command that regenerates it. The next task compiles in
+a background thread while the current one trains (`--no-pipeline` to compile each in turn). `--time-budget` stops
 before a task that would not fit, so a lease-limited GPU call always returns finished rows.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import pathlib
@@ -59,6 +61,9 @@ class CurriculumConfig:
   time_budget: float = 0.0
   """Seconds for the whole curriculum (0 = unlimited); a task starts only if the previous task's
   wall-clock still fits in what is left."""
+  pipeline: bool = True
+  """Compile the next task's programs in a background thread while this task trains (XLA compiles on the
+  host's cores while the device trains); a task's compile_s then overlapped the previous task."""
   out: pathlib.Path = pathlib.Path("runs/curriculum")
   """Sweep output directories go here, one per task."""
   results: pathlib.Path = pathlib.Path("results")
@@ -115,34 +120,51 @@ def main(cfg: CurriculumConfig) -> None:
   from ppo import checkpoint  # pylint: disable=import-outside-toplevel
 
   device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
+  sweeps = [_sweep_config(task, cfg, mjx_envs, ppo) for task in cfg.tasks]  # every task checked up front
   start = time.perf_counter()
   last_wall = 0.0
-  for task in cfg.tasks:
-    left = cfg.time_budget - (time.perf_counter() - start)
-    if cfg.time_budget and left < last_wall:
-      print(f"skipping {task}: {left:.0f} s left, the previous task took {last_wall:.0f} s", flush=True)
-      continue
-    episode_length = mjx_envs.make(task, **json.loads(cfg.task_options)).episode_length
-    sweep = ppo.SweepConfig(
-        task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
-        learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
-        updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
-        eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
-        ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
-                          n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches),
-    )
-    tic = time.perf_counter()
-    result = ppo.run_sweep(sweep, progress=sys.stdout.isatty())
-    last_wall = time.perf_counter() - tic
-    steps = int(result.metrics["charts/env_steps"][0, 0, -1])
-    row = _row(task, cfg, result, last_wall, steps, device)
-    cfg.results.mkdir(parents=True, exist_ok=True)
-    checkpoint.write_json(cfg.results / f"{task}.json", row)
-    best = row["best"]
-    print(f"{task}: best ent={best['ent_coef']} clip={best['clip_range']} eval success "
-          f"{best['eval_success_mean']:.2f} +- {best['eval_success_std']:.2f}; {row['env_steps_total']:,} env "
-          f"steps in {last_wall:.0f} s (compile {row['compile_s']:.0f} s), "
-          f"{row['env_steps_per_s']:,.0f} env steps/s", flush=True)
+  # One worker compiles the next task's programs while this one trains (`ppo.prepare_sweep`).
+  with concurrent.futures.ThreadPoolExecutor(1) as compiler:
+    pending = compiler.submit(ppo.prepare_sweep, sweeps[0]) if cfg.pipeline else None
+    for i, (task, sweep) in enumerate(zip(cfg.tasks, sweeps)):
+      left = cfg.time_budget - (time.perf_counter() - start)
+      if cfg.time_budget and left < last_wall:  # later tasks fit no better: skip them all
+        print(f"skipping {', '.join(cfg.tasks[i:])}: {left:.0f} s left, the previous task took "
+              f"{last_wall:.0f} s", flush=True)
+        if pending is not None:
+          pending.cancel()
+        break
+      tic = time.perf_counter()
+      prepared = pending and pending.result()
+      pending = None
+      if cfg.pipeline and i + 1 < len(sweeps):
+        pending = compiler.submit(ppo.prepare_sweep, sweeps[i + 1])
+      result = ppo.run_sweep(sweep, progress=sys.stdout.isatty(), prepared=prepared)
+      last_wall = time.perf_counter() - tic
+      steps = int(result.metrics["charts/env_steps"][0, 0, -1])
+      row = _row(task, cfg, result, last_wall, steps, device)
+      row["compile_overlapped"] = bool(i and cfg.pipeline)  # compiled while the previous task trained
+      cfg.results.mkdir(parents=True, exist_ok=True)
+      checkpoint.write_json(cfg.results / f"{task}.json", row)
+      best = row["best"]
+      print(f"{task}: best ent={best['ent_coef']} clip={best['clip_range']} eval success "
+            f"{best['eval_success_mean']:.2f} +- {best['eval_success_std']:.2f}; {row['env_steps_total']:,} env "
+            f"steps in {last_wall:.0f} s (compile {row['compile_s']:.0f} s"
+            f"{', overlapping the previous task' if i and cfg.pipeline else ''}), "
+            f"{row['env_steps_per_s']:,.0f} env steps/s", flush=True)
+  print(f"curriculum: {len(cfg.tasks)} tasks in {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def _sweep_config(task, cfg, mjx_envs, ppo):
+  episode_length = mjx_envs.make(task, **json.loads(cfg.task_options)).episode_length
+  return ppo.SweepConfig(
+      task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
+      learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
+      updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
+      eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
+      ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
+                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches),
+  )
 
 
 if __name__ == "__main__":

@@ -59,5 +59,16 @@ def test_pool_left_alone(fresh, version, num_devices, preset):
 
 def test_refuses_after_the_backend_started(monkeypatch):
   monkeypatch.setattr(xla, "_backends_initialised", lambda: True)
+  monkeypatch.setenv("XLA_FLAGS", "")
   with pytest.raises(RuntimeError, match="before the first JAX computation"):
     xla.configure_cpu()
+
+
+def test_repeat_call_after_the_backend_started_changes_nothing_and_passes(monkeypatch):
+  monkeypatch.setattr(xla, "_backends_initialised", lambda: False)
+  monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")
+  flags = xla.configure_cpu(2)
+  monkeypatch.setattr(xla, "_backends_initialised", lambda: True)
+  assert xla.configure_cpu(2) == flags == os.environ["XLA_FLAGS"]
+  with pytest.raises(RuntimeError, match="before the first JAX computation"):
+    xla.configure_cpu(3)

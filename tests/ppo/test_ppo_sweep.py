@@ -151,3 +151,27 @@ def test_train_seconds_stops_early_and_resume_completes(straight, tmp_path):
 def test_negative_train_seconds_is_rejected(tmp_path):
   with pytest.raises(ValueError, match="train_seconds"):
     ppo.run_sweep(dataclasses.replace(CFG, out=tmp_path, train_seconds=-1.0), progress=False)
+
+
+def test_sweep_prepared_in_a_thread_while_another_trains_equals_one_compiled_inline(tmp_path):
+  """`prepare_sweep` compiles from shapes alone, so a sweep compiled in a background thread while another
+  sweep trains (as scripts/curriculum.py pipelines tasks) trains exactly as one compiled inline."""
+  import concurrent.futures  # pylint: disable=import-outside-toplevel
+
+  cfg = dataclasses.replace(CFG, eval_episodes=16)
+  other = dataclasses.replace(CFG, out=tmp_path / "other", ppo=dataclasses.replace(CFG.ppo, num_envs=4))
+  inline = ppo.run_sweep(dataclasses.replace(cfg, out=tmp_path / "inline"), progress=False)
+  background = dataclasses.replace(cfg, out=tmp_path / "background")
+  with concurrent.futures.ThreadPoolExecutor(1) as pool:
+    job = pool.submit(ppo.prepare_sweep, background)
+    ppo.run_sweep(other, progress=False)
+    prepared = job.result()
+  assert prepared.compile_seconds > 0
+  with pytest.raises(ValueError, match="another sweep"):
+    ppo.run_sweep(dataclasses.replace(other, out=tmp_path / "x"), progress=False, prepared=prepared)
+  result = ppo.run_sweep(background, progress=False, prepared=prepared)
+  for key, value in inline.metrics.items():
+    if key != "charts/sps":
+      np.testing.assert_array_equal(result.metrics[key], value, err_msg=key)
+  assert [e["eval_success_rate"] for e in result.summary] == [e["eval_success_rate"] for e in inline.summary]
+  assert [e["eval_return"] for e in result.summary] == [e["eval_return"] for e in inline.summary]

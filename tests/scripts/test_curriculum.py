@@ -1,0 +1,44 @@
+"""scripts/curriculum.py: tasks compiled in a background thread while the previous one trains give the same
+rows as tasks compiled one after another; a bad task list fails before anything compiles."""
+
+import importlib.util
+import json
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SPEC = importlib.util.spec_from_file_location("curriculum", ROOT / "scripts" / "curriculum.py")
+curriculum = importlib.util.module_from_spec(SPEC)
+sys.modules["curriculum"] = curriculum  # dataclasses look their module up
+SPEC.loader.exec_module(curriculum)
+
+TASKS = ("reach_random_cube", "grasp_random_cube")
+
+
+def _config(tmp_path, name, **overrides):
+  return curriculum.CurriculumConfig(
+      tasks=TASKS, total_steps=480, ent_coefs=(0.0, 0.01), clip_ranges=(0.2,), seeds=1, num_envs=4,
+      num_minibatches=2, n_epochs=1, updates_per_chunk=1, eval_episodes=4, task_options='{"backend": "native"}',
+      out=tmp_path / name / "runs", results=tmp_path / name / "results", **overrides,
+  )
+
+
+def test_pipelined_curriculum_equals_sequential(tmp_path):
+  rows = {}
+  for name, pipeline in (("pipelined", True), ("sequential", False)):
+    curriculum.main(_config(tmp_path, name, pipeline=pipeline))
+    rows[name] = [json.loads((tmp_path / name / "results" / f"{t}.json").read_text()) for t in TASKS]
+  for pipelined, sequential in zip(rows["pipelined"], rows["sequential"]):
+    assert pipelined["configs"] == sequential["configs"]
+    assert pipelined["env_steps_per_run"] == sequential["env_steps_per_run"] == 480
+  assert [r["compile_overlapped"] for r in rows["pipelined"]] == [False, True]
+  assert [r["compile_overlapped"] for r in rows["sequential"]] == [False, False]
+
+
+def test_unknown_task_fails_before_training(tmp_path):
+  cfg = _config(tmp_path, "bad")
+  with pytest.raises(ValueError, match="unknown task 'no_such_task'"):
+    curriculum.main(curriculum.CurriculumConfig(**{**cfg.__dict__, "tasks": ("reach_random_cube", "no_such_task")}))
+  assert not (tmp_path / "bad" / "runs").exists()
