@@ -45,6 +45,8 @@ class CurriculumConfig:
   """Minibatches per epoch."""
   n_epochs: int = 10
   """Epochs per update."""
+  network: str = "mlp"
+  """Policy network: "mlp", or "cnn" for image observations (see ppo.PPOConfig.network)."""
   learning_rate: float = 3e-4
   """Adam step size."""
   reward_scale: float = 0.01
@@ -97,6 +99,7 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "env_steps_planned_per_run": cfg.total_steps,
       "num_envs_per_run": cfg.num_envs,
       "task_options": json.loads(cfg.task_options),
+      "network": cfg.network,
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,
@@ -163,7 +166,7 @@ def _sweep_config(task, cfg, mjx_envs, ppo):
       updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
       eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
       ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
-                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches),
+                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches, network=cfg.network),
   )
 
 
