@@ -89,7 +89,7 @@ class DistractorsConfig(PandaTaskConfig):
   """Smallest centre-to-centre distance [m] of randomised cubes."""
   reward_scales: dict[str, float] = dataclasses.field(
       default_factory=lambda: {
-          "gripper_to_cube": 1.0,     # alpha of eq. 3.14
+          "gripper_to_cube": 10.0,  # alpha of eq. 3.14 (thesis leaves it open): 10, see docs/tasks.md
           "cube_from_center": 10.0,   # beta of eq. 3.15
           "distractor_exit": -100.0,  # eq. 3.21, per distractor, once
           "task_complete": 1000.0,    # eq. 3.22

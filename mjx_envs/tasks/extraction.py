@@ -57,7 +57,7 @@ class ExtractionConfig(PandaTaskConfig):
   """Yaw [rad] of the cube at the start (the same every episode)."""
   reward_scales: dict[str, float] = dataclasses.field(
       default_factory=lambda: {
-          "gripper_to_cube": 1.0,     # alpha of eq. 3.14 (thesis leaves it open)
+          "gripper_to_cube": 10.0,  # alpha of eq. 3.14 (thesis leaves it open): 10, see docs/tasks.md
           "cube_from_center": 10.0,   # beta of eq. 3.15 (thesis leaves it open)
           "task_complete": 1000.0,    # eq. 3.16
       }
@@ -115,7 +115,7 @@ class GraspAreasConfig(ExtractionConfig):
   off the face's centre on a 5 cm face; an edge grasp (thesis Fig. 3.1) is >= 2.5 cm off."""
   reward_scales: dict[str, float] = dataclasses.field(
       default_factory=lambda: {
-          "gripper_to_cube": 1.0,            # alpha of eq. 3.14
+          "gripper_to_cube": 10.0,  # alpha of eq. 3.14 (thesis leaves it open): 10, see docs/tasks.md
           "cube_from_center": 10.0,          # beta of eq. 3.15
           "grasping_pos": 10.0,              # eq. 3.18
           "task_complete": 1000.0,           # eq. 3.19, any grasp

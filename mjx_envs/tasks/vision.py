@@ -31,6 +31,13 @@ from mjx_envs.tasks.extraction import ExtractionConfig, ExtractionTask, GraspExt
 @dataclasses.dataclass(frozen=True)
 class VisionExtractionConfig(ExtractionConfig):
   obs_mode: str = "vision"
+  reward_scales: dict[str, float] = dataclasses.field(
+      default_factory=lambda: {
+          "gripper_to_cube": 1.0,     # alpha: 1, with which the vision runs in the README were trained
+          "cube_from_center": 10.0,   # beta of eq. 3.15
+          "task_complete": 1000.0,    # eq. 3.16
+      }
+  )
 
 
 register("vision_extraction_grasp", VisionExtractionConfig)(GraspExtraction)

@@ -202,7 +202,7 @@ def test_grasp_extraction_success_needs_the_grasp_outside_the_zone():
     terms, flags, _ = env.evaluate(data, data, info_of(env, grasped=[grasped]))
     assert bool(flags["success"]) == success
     d_center = np.linalg.norm(np.subtract(cube, (0.5, 0.0, H)))
-    expected = 1 / (100 * 0.005 + 1) + 10 * d_center * grasped + 1000 * success
+    expected = 10 / (100 * 0.005 + 1) + 10 * d_center * grasped + 1000 * success
     np.testing.assert_allclose(scaled_reward(env, terms), expected, rtol=1e-5)
 
 
@@ -246,7 +246,7 @@ def test_good_grasp_and_the_2000_bonus(name):
     assert bool(flags["success"]) == grasped
     assert bool(flags["success_good_grasp"]) == (grasped and good)
     d_center = np.linalg.norm(cube - (0.5, 0.0, H))
-    expected = 1.0 + 10 * d_center * grasped + 10 * good + 1000 * grasped + 1000 * (grasped and good)
+    expected = 10.0 + 10 * d_center * grasped + 10 * good + 1000 * grasped + 1000 * (grasped and good)
     np.testing.assert_allclose(scaled_reward(env, terms), expected, rtol=1e-5)
 
 
@@ -290,7 +290,7 @@ def test_distractor_penalty_fires_once_per_distractor():
   d_gripper = np.linalg.norm(np.subtract(HOME_TCP, start[0]))
   data = fake_data(env, moved(c1=(0.4, 0.16, H)))
   terms, _, _ = env.evaluate(data, data, info_of(env))
-  np.testing.assert_allclose(scaled_reward(env, terms), 1 / (100 * d_gripper + 1) - 100, rtol=1e-5)
+  np.testing.assert_allclose(scaled_reward(env, terms), 10 / (100 * d_gripper + 1) - 100, rtol=1e-5)
   # Success: the target out (pushed, not grasped: it counts) with every distractor still inside.
   data = fake_data(env, moved(c0=target_out))
   terms, flags, _ = env.evaluate(data, data, info_of(env))
