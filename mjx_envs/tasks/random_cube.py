@@ -76,7 +76,18 @@ class ReachRandomCube(RandomCubeTask):
     return terms, {"success": success, "grasped": info["grasped"][0]}, info
 
 
-@register("grasp_random_cube", RandomCubeConfig)
+@dataclasses.dataclass(frozen=True)
+class GraspRandomCubeConfig(RandomCubeConfig):
+  reward_scales: dict[str, float] = dataclasses.field(
+      default_factory=lambda: {
+          "gripper_to_cube": 10.0,    # alpha of eq. 3.14: 10, as grasp extraction (docs/tasks.md)
+          "cube_from_center": 10.0,   # beta of eq. 3.15
+          "task_complete": 1000.0,    # eq. 3.16
+      }
+  )
+
+
+@register("grasp_random_cube", GraspRandomCubeConfig)
 class GraspRandomCube(RandomCubeTask):
   """Success when the cube is grasped (both pads on it, gripper closed)."""
 
