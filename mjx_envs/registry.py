@@ -28,21 +28,22 @@ def registered() -> list[str]:
   return sorted(_REGISTRY)
 
 
-def default_config(name: str):
-  """The default config dataclass instance of task `name`."""
-  return _lookup(name)[1]()
-
-
-def make(name: str, **overrides) -> Env:
-  """Builds task `name`; `overrides` replace fields of its config (unknown fields are an error)."""
-  env_cls, config_cls = _lookup(name)
+def default_config(name: str, **overrides):
+  """The config dataclass instance of task `name`, its fields replaced by `overrides` (unknown fields are
+  an error); builds nothing, so it is cheap where only a setting is wanted (e.g. the episode length)."""
+  config_cls = _lookup(name)[1]
   fields = {f.name for f in dataclasses.fields(config_cls)}
   unknown = sorted(set(overrides) - fields)
   if unknown:
     raise ValueError(
         f"unknown option(s) {unknown} for task {name!r}; valid options: {sorted(fields)}"
     )
-  return env_cls(dataclasses.replace(config_cls(), **overrides))
+  return dataclasses.replace(config_cls(), **overrides)
+
+
+def make(name: str, **overrides) -> Env:
+  """Builds task `name`; `overrides` replace fields of its config (unknown fields are an error)."""
+  return _lookup(name)[0](default_config(name, **overrides))
 
 
 def _lookup(name: str):

@@ -220,8 +220,7 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
   # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
   spec = lambda x: jax.ShapeDtypeStruct((layout.padded_runs,) + x.shape[1:], x.dtype, sharding=layout.sharding,
                                         weak_type=getattr(x, "weak_type", False))
-  keys = jax.tree.map(spec, _runs(grid.keys()))
-  hparams = jax.tree.map(lambda x: spec(np.repeat(x, len(grid.seeds))), grid.hparams)
+  keys, hparams = jax.tree.map(spec, _run_inputs(grid))
   state = jax.tree.map(spec, jax.eval_shape(init, keys, hparams))
   evaluate = None
   if cfg.eval_episodes > 0:
@@ -262,8 +261,7 @@ def run_sweep(
   config_record = _config_record(cfg, trainer, grid, prepared.task_options, layout)
   resuming = _prepare_out_dir(out, cfg, config_record, write=writer)
 
-  # Host arrays of every run, [R, ...]: run r = (c, s) = divmod(r, S).
-  keys, run_hparams = _runs(grid.keys()), jax.tree.map(lambda x: np.repeat(x, shape[1]), grid.hparams)
+  keys, run_hparams = _run_inputs(grid)
   start = time.perf_counter()
   hparams = layout.shard(run_hparams)
   if resuming:
@@ -278,7 +276,7 @@ def run_sweep(
   jax.block_until_ready(state)
   compile_seconds = prepared.compile_seconds + time.perf_counter() - start
   compiled, evaluate = prepared.run_chunk, prepared.evaluate
-  eval_keys = layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
+  eval_keys = evaluate and layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
 
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
@@ -327,6 +325,11 @@ def run_sweep(
                       prepared.task_options)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
+
+
+def _run_inputs(grid: Grid) -> tuple[Any, HParams]:
+  """(keys [R, 2], hparams with leaves [R]) of every run, run r = (c, s) = divmod(r, S)."""
+  return _runs(grid.keys()), jax.tree.map(lambda x: np.repeat(x, len(grid.seeds)), grid.hparams)
 
 
 def _runs(tree: Any) -> Any:

@@ -153,13 +153,13 @@ def main(cfg: CurriculumConfig) -> None:
       print(f"{task}: best ent={best['ent_coef']} clip={best['clip_range']} eval success "
             f"{best['eval_success_mean']:.2f} +- {best['eval_success_std']:.2f}; {row['env_steps_total']:,} env "
             f"steps in {last_wall:.0f} s (compile {row['compile_s']:.0f} s"
-            f"{', overlapping the previous task' if i and cfg.pipeline else ''}), "
+            f"{', overlapping the previous task' if row['compile_overlapped'] else ''}), "
             f"{row['env_steps_per_s']:,.0f} env steps/s", flush=True)
   print(f"curriculum: {len(cfg.tasks)} tasks in {time.perf_counter() - start:.0f} s", flush=True)
 
 
 def _sweep_config(task, cfg, mjx_envs, ppo):
-  episode_length = mjx_envs.make(task, **json.loads(cfg.task_options)).episode_length
+  episode_length = mjx_envs.default_config(task, **json.loads(cfg.task_options)).episode_length
   return ppo.SweepConfig(
       task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
       learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,

@@ -16,6 +16,15 @@ def test_unknown_task_name_lists_the_registered_ones():
 def test_unknown_option_lists_the_valid_ones():
   with pytest.raises(ValueError, match="unknown option.*'episode_lenght'.*episode_length"):
     mjx_envs.make("reach_random_cube", episode_lenght=10)
+  with pytest.raises(ValueError, match="unknown option.*'episode_lenght'.*episode_length"):
+    mjx_envs.default_config("reach_random_cube", episode_lenght=10)
+
+
+def test_default_config_applies_overrides_as_make_does():
+  config = mjx_envs.default_config("grasp_extraction", episode_length=17, backend="native")
+  assert config.episode_length == 17 == mjx_envs.make("grasp_extraction", episode_length=17,
+                                                      backend="native").episode_length
+  assert mjx_envs.default_config("grasp_extraction").episode_length == 50
 
 
 def test_unknown_reward_term_is_an_error():
