@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjx_envs.physics import mjx
+
 
 @struct.dataclass
 class State:
@@ -72,19 +74,62 @@ class Env:
     raise NotImplementedError
 
 
+def _is_mjx_data(x) -> bool:
+  return isinstance(x, mjx.Data)
+
+
+def tree_take(tree: Any, i: jax.Array) -> Any:
+  """Element `i` along the leading axis of every leaf of `tree`; an `mjx.Data` indexes itself, so that
+  MuJoCo Warp's buffers shared by all worlds stay whole."""
+  return jax.tree.map(lambda x: x[i], tree, is_leaf=_is_mjx_data)
+
+
+def tree_where(cond: jax.Array, new: Any, old: Any) -> Any:
+  """`new` where the scalar `cond` holds, else `old`, leaf by leaf (use inside vmap); an `mjx.Data`
+  merges through `mjx.Data.where`, which keeps MuJoCo Warp's shared buffers of `old`."""
+
+  def pick(n, o):
+    if isinstance(o, mjx.Data):
+      return o.where(cond, n)
+    return jnp.where(cond, n, o)
+
+  return jax.tree.map(pick, new, old, is_leaf=_is_mjx_data)
+
+
 class BatchedEnv:
   """`num_envs` copies of `env` stepped with vmap, auto-reset to fresh random initial states.
 
   `step` returns, for envs whose episode just ended, the *new* episode's first observation in
   `obs` and the last observation of the finished one in `info['final_obs']`; `reward`, `done`,
   `truncated` and `metrics` are those of the finished episode's last transition.
+
+  Auto-reset cost. The envs that ended are reset `reset_slots` at a time: their indices are gathered
+  into one chunk of `reset_slots` fresh episodes (a `lax.fori_loop` over as many chunks as needed,
+  none when no episode ended), so a step computes `num_envs` transitions plus `reset_slots` resets
+  (one image each for vision observations) instead of a reset of every env whenever any env ended;
+  the loop has no batch-dependent `lax.cond`, so the saving holds under an outer vmap (the PPO sweep's
+  runs) too. The default, ceil(2 * num_envs / episode_length) + 1, covers the envs that end in a step
+  once episodes are desynchronised; a step where more end (synchronised time limits) runs more chunks.
+  Each env's fresh episode is drawn from its own key stream as before, so the states do not depend on
+  `reset_slots`.
   """
 
-  def __init__(self, env: Env, num_envs: int):
-    if num_envs < 1:
-      raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+  def __init__(self, env: Env, num_envs: int, reset_slots: int | None = None):
+    if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+      raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
     self.env = env
     self.num_envs = int(num_envs)
+    if reset_slots is None:
+      reset_slots = -(-2 * self.num_envs // max(1, env.episode_length)) + 1
+    if int(reset_slots) != reset_slots or reset_slots < 1:
+      raise ValueError(f"reset_slots must be an integer >= 1, got {reset_slots!r}")
+    self.reset_slots = min(int(reset_slots), self.num_envs)
+    capacity = getattr(getattr(env, "physics", None), "max_worlds", None)
+    if capacity is not None and capacity < self.num_envs:
+      raise ValueError(
+          f"the env's warp physics is sized for max_worlds={capacity} worlds, fewer than num_envs="
+          f"{self.num_envs}: make the env with max_worlds >= {self.num_envs} (x the runs vmapped around "
+          "this BatchedEnv), since MuJoCo Warp's contact buffer is shared by every world of a call")
 
   observation_size = property(lambda self: self.env.observation_size)
   image_shape = property(lambda self: self.env.image_shape)
@@ -115,23 +160,22 @@ class BatchedEnv:
     """Replaces finished episodes by fresh random ones drawn from each env's own key stream."""
     keys = jax.vmap(jax.random.split)(state.info["rng"])  # [B, 2, key]
     carry_rng, reset_key = keys[:, 0], keys[:, 1]
+    n, k = self.num_envs, self.reset_slots
+    done = state.done > 0
+    chunks = -(-n // k)
+    # The envs to reset first (ascending), then n (no env) up to a whole number of chunks.
+    order = jnp.nonzero(done, size=chunks * k, fill_value=n)[0]
 
-    def with_resets(state):
-      fresh = jax.vmap(self.env.reset)(reset_key)
-      done = state.done.astype(bool)
+    def reset_chunk(c, merged):
+      ids = jax.lax.dynamic_slice(order, (c * k,), (k,))
+      fresh = jax.vmap(self.env.reset)(reset_key[jnp.minimum(ids, n - 1)])
+      fresh = (fresh.data, fresh.obs, fresh.info)
+      # slot[i]: env i's place in this chunk, -1 for envs not in it (index n is the spill cell).
+      slot = jnp.full((n + 1,), -1, jnp.int32).at[ids].set(jnp.arange(k, dtype=jnp.int32))[:n]
+      return jax.vmap(lambda s, old: tree_where(s >= 0, tree_take(fresh, jnp.maximum(s, 0)), old))(
+          slot, merged)
 
-      def pick(new, old):
-        mask = done.reshape(done.shape + (1,) * (old.ndim - 1))
-        return jnp.where(mask, new, old)
-
-      data = jax.tree.map(pick, fresh.data, state.data)
-      info = jax.tree.map(pick, fresh.info, state.info)
-      obs = pick(fresh.obs, state.obs)
-      return data, obs, info
-
-    def without_resets(state):
-      return state.data, state.obs, state.info
-
-    data, obs, info = jax.lax.cond(jnp.any(state.done > 0), with_resets, without_resets, state)
+    num_chunks = -(-jnp.sum(done.astype(jnp.int32)) // k)
+    data, obs, info = jax.lax.fori_loop(0, num_chunks, reset_chunk, (state.data, state.obs, state.info))
     info = dict(info, rng=carry_rng, final_obs=state.obs)
     return state.replace(data=data, obs=obs, info=info)

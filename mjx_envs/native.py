@@ -298,3 +298,7 @@ class NativePhysics:
     act = fields[1 + nq + nv:1 + nq + nv + na]
     sensordata = fields[1 + nq + nv + na:]
     return PhysicsState(fields[0], qpos, qvel, act, ctrl, sensordata, out[:nx])
+
+  def overflow(self, data: PhysicsState) -> jax.Array:
+    """MuJoCo's C engine grows its contact and constraint arrays as needed: nothing overflows."""
+    return jnp.zeros((), bool)

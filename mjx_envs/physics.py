@@ -2,22 +2,60 @@
 
 Task code (rewards, observations, resets) reads only `qpos`, `qvel`, `act`, `ctrl` and `sensordata`
 of the physics state, so it is shared by every backend. A backend provides
-`init(qpos, qvel, act, ctrl) -> data` (sensors computed at that state) and `step(data, ctrl) -> data`
-(`n_substeps` physics steps; sensordata as MuJoCo leaves it after the last mj_step), where `data` is a
-pytree with those fields, and both must batch under (nested) vmap.
+`init(qpos, qvel, act, ctrl) -> data` (sensors computed at that state), `step(data, ctrl) -> data`
+(`n_substeps` physics steps; sensordata as MuJoCo leaves it after the last mj_step) and
+`overflow(data) -> [] bool` (a contact or constraint buffer overflowed during the last step), where
+`data` is a pytree with those fields, and all must batch under (nested) vmap.
 
-  "mjx":    `MjxPhysics`, MJX inside the jitted program (the GPU path; also runs on CPU).
+  "mjx":    `MjxPhysics`, MJX's JAX implementation inside the jitted program (GPU, also CPU). It
+            computes a fixed number of contacts for every candidate geom pair on every step.
+  "warp":   `WarpPhysics`, MJX's MuJoCo Warp implementation (`impl="warp"`, package `warp-lang`)
+            inside the jitted program: contacts and constraint rows are generated for the pairs that
+            touch, into buffers sized by the task's contact budget (the fast GPU path).
   "native": `native.NativePhysics`, MuJoCo's C engine on all CPU cores through one batched
             `jax.pure_callback` per control step (the fast CPU path).
+  "auto":   `resolve_backend`: "warp" where a GPU is present and warp-lang is installed, else "mjx".
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import io
+
 import jax
+import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
+
+# mujoco.mjx prints "Failed to import warp" on import when warp-lang is absent; that is only news to
+# someone who asked for the warp backend, who gets a clear error from `WarpPhysics` instead.
+with contextlib.redirect_stdout(io.StringIO()):
+  from mujoco import mjx
 
 from mjx_envs.native import NativePhysics
+
+BACKEND_NAMES = ("auto", "mjx", "warp", "native")
+
+# mujoco_warp's OverflowType bits that mean "a buffer was too small, something was dropped": nefc >
+# njmax (1), njmax_nnz (2), broadphase (4), narrowphase / contacts > naconmax (8), CCD (16), islands'
+# nvmax (128), EPA horizon (256). Solver iteration limits (512, 1024) are not overflows; a bad qacc
+# (1 << 12) shows as NaN, which tasks flag as physics_unstable.
+WARP_OVERFLOW_BITS = 1 | 2 | 4 | 8 | 16 | 128 | 256
+
+
+def warp_available() -> bool:
+  """Whether MJX's Warp implementation can be used (the `warp-lang` package is installed)."""
+  return importlib.util.find_spec("warp") is not None
+
+
+def resolve_backend(name: str) -> str:
+  """The concrete backend for `name`; "auto" picks the fastest one measured for this machine: "warp"
+  on a GPU with warp-lang installed (benchmarks/README.md), else "mjx"."""
+  if name not in BACKEND_NAMES:
+    raise ValueError(f"backend must be one of {BACKEND_NAMES}, got {name!r}")
+  if name != "auto":
+    return name
+  return "warp" if jax.default_backend() == "gpu" and warp_available() else "mjx"
 
 
 class MjxPhysics:
@@ -30,8 +68,14 @@ class MjxPhysics:
       raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
     self.model = model
     self.n_substeps = int(n_substeps)
-    self.mjx_model = mjx.put_model(model)
-    self._template = mjx.make_data(self.mjx_model)
+    self.mjx_model = self._put_model(model)
+    self._template = self._make_data(model)
+
+  def _put_model(self, model):
+    return mjx.put_model(model)
+
+  def _make_data(self, model):
+    return mjx.make_data(self.mjx_model)
 
   def init(self, qpos: jax.Array, qvel: jax.Array, act: jax.Array, ctrl: jax.Array) -> mjx.Data:
     """A physics state at (qpos, qvel, act) with `ctrl` applied, its sensors computed."""
@@ -45,11 +89,66 @@ class MjxPhysics:
         0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data
     )
 
+  def overflow(self, data: mjx.Data) -> jax.Array:
+    """MJX-JAX has a slot for every candidate contact: nothing can overflow."""
+    return jnp.zeros((), bool)
 
-BACKENDS = {"mjx": MjxPhysics, "native": NativePhysics}
+
+class WarpPhysics(MjxPhysics):
+  """MJX's MuJoCo Warp implementation (`impl="warp"`).
+
+  MuJoCo Warp keeps one contact buffer for all the worlds stepped in one call (every vmapped env of
+  every vmapped run), of `contacts_per_world * max_worlds` contacts, and `constraints_per_world`
+  constraint rows per world. A step that needs more sets a per-world overflow flag (the contacts
+  beyond the buffer are dropped); `overflow` reads it, and tasks end such an episode with
+  `metrics["physics_overflow"] = 1`, so a budget that is too small is reported, never silent.
+  Physics states carry the shared buffers unbatched: merge them with `mjx.Data.where`, not a
+  `jax.tree.map` (`mjx_envs.core.tree_where` does).
+  """
+
+  name = "warp"
+
+  def __init__(self, model: mujoco.MjModel, n_substeps: int, contacts_per_world: int,
+               constraints_per_world: int, max_worlds: int):
+    if not warp_available():
+      raise ValueError(
+          "backend 'warp' needs the warp-lang package (pip install 'clutter-rl[warp]' or pip install "
+          "warp-lang); without it use backend 'mjx' (GPU) or 'native' (CPU)")
+    for field, value in (("contacts_per_world", contacts_per_world),
+                         ("constraints_per_world", constraints_per_world), ("max_worlds", max_worlds)):
+      if value < 1:
+        raise ValueError(f"{field} must be >= 1 for the warp backend, got {value}")
+    self.contacts_per_world = int(contacts_per_world)
+    self.constraints_per_world = int(constraints_per_world)
+    self.max_worlds = int(max_worlds)
+    super().__init__(model, n_substeps)
+
+  @property
+  def naconmax(self) -> int:
+    """Contacts of the shared buffer, for all worlds of one call."""
+    return self.contacts_per_world * self.max_worlds
+
+  def _put_model(self, model):
+    return mjx.put_model(model, impl="warp")
+
+  def _make_data(self, model):
+    return mjx.make_data(model, impl="warp", naconmax=self.naconmax, njmax=self.constraints_per_world)
+
+  def step(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
+    """`n_substeps` physics steps under a constant `ctrl`; the overflow flags (sticky in MuJoCo Warp)
+    are cleared first, so that `overflow` reports this control step's."""
+    impl = data._impl  # pylint: disable=protected-access  (MJX's documented access to Warp fields)
+    data = data.replace(_impl=impl.replace(overflow=jnp.zeros_like(impl.overflow)))
+    return super().step(data, ctrl)
+
+  def overflow(self, data: mjx.Data) -> jax.Array:
+    return (data._impl.overflow & WARP_OVERFLOW_BITS) != 0  # pylint: disable=protected-access
 
 
-def make_physics(backend: str, model: mujoco.MjModel, n_substeps: int):
-  if backend not in BACKENDS:
-    raise ValueError(f"unknown physics backend {backend!r}; available: {sorted(BACKENDS)}")
-  return BACKENDS[backend](model, n_substeps)
+def make_physics(backend: str, model: mujoco.MjModel, n_substeps: int, contacts_per_world: int = 0,
+                 constraints_per_world: int = 0, max_worlds: int = 1):
+  """The physics backend `backend` ("auto" resolved) for `model`; the budgets apply to "warp" only."""
+  backend = resolve_backend(backend)
+  if backend == "warp":
+    return WarpPhysics(model, n_substeps, contacts_per_world, constraints_per_world, max_worlds)
+  return {"mjx": MjxPhysics, "native": NativePhysics}[backend](model, n_substeps)

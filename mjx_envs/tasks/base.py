@@ -43,7 +43,7 @@ from mujoco import mjx
 
 from mjx_envs import camera, panda
 from mjx_envs.core import Env, State
-from mjx_envs.physics import make_physics
+from mjx_envs.physics import make_physics, resolve_backend
 from mjx_envs.tasks.common import compose_pose, grasped, relative_pose, site_pose_fn, yaw_quat
 
 
@@ -61,9 +61,20 @@ class PandaTaskConfig:
   """Constraint solver iterations (MJX cost grows with these)."""
   ls_iterations: int = 8
   """Line-search iterations of the solver."""
-  backend: str = "mjx"
-  """Physics backend: 'mjx' (MJX, in the jitted program; the GPU path) or 'native' (MuJoCo's C
-  engine on all CPU cores via a batched host callback; the fast CPU path). See mjx_envs.physics."""
+  backend: str = "auto"
+  """Physics backend: 'mjx' (MJX-JAX in the jitted program), 'warp' (MJX's MuJoCo Warp in the jitted
+  program; the fast GPU path, needs warp-lang), 'native' (MuJoCo's C engine on all CPU cores via a
+  batched host callback; the fast CPU path) or 'auto' ('warp' on a GPU with warp-lang, else 'mjx').
+  See mjx_envs.physics; `env.config.backend` holds the resolved name."""
+  contacts_per_world: int | None = None
+  """warp backend: contacts budgeted per world (env) in MuJoCo Warp's shared contact buffer; None:
+  the scene's budget (`contact_budget`, docs/tasks.md). An overflow ends the episode with
+  metrics['physics_overflow'] = 1."""
+  constraints_per_world: int | None = None
+  """warp backend: constraint rows per world (njmax); None: the scene's budget (`contact_budget`)."""
+  max_worlds: int = 1
+  """warp backend: worlds (envs x runs) stepped in one program, which the shared contact buffer is sized
+  for (`BatchedEnv` checks its own count; the PPO sweep sets it)."""
   velocity_threshold: float = 0.01
   """Speed [m/s] above which a body counts as moving ('v != 0' in thesis eqs 3.3, 3.7, 3.9)."""
   attach: bool = False
@@ -87,6 +98,20 @@ class PandaTaskConfig:
   """With obs_mode='vision': depths beyond this [m] (and rays that hit nothing) read as this."""
 
 
+def contact_budget(n_cubes: int) -> tuple[int, int]:
+  """(contacts, constraint rows) per world that the warp backend's buffers hold for a scene of
+  `n_cubes` cubes.
+
+  Measured (benchmarks/contact_budget.py, docs/tasks.md "Contact budget"): a cube resting on the table
+  makes 4 contacts, a scripted grasp 12 in all for one cube, and a world never had more than 4 per
+  cube + 8. The budget is 16 + 8 per cube (twice what a cube touching the table and a neighbour, or
+  both pads, needs), and 4 rows per contact (the pyramidal cone of condim 3: 2 (condim - 1)) plus 32
+  for joint limits.
+  """
+  contacts = 16 + 8 * n_cubes
+  return contacts, 4 * contacts + 32
+
+
 OBS_MODES = ("state", "vision")
 IMAGE_CHANNELS = ("rgb", "depth", "segmentation")
 
@@ -106,7 +131,15 @@ class PandaTask(Env):
         cubes, markers, timestep=config.timestep,
         solver_iterations=config.solver_iterations, ls_iterations=config.ls_iterations,
     )
-    self.physics = make_physics(config.backend, self.model, config.n_substeps)
+    contacts, rows = contact_budget(len(cubes))
+    config = dataclasses.replace(
+        config, backend=resolve_backend(config.backend),
+        contacts_per_world=contacts if config.contacts_per_world is None else config.contacts_per_world,
+        constraints_per_world=rows if config.constraints_per_world is None else config.constraints_per_world,
+    )
+    self.config = config
+    self.physics = make_physics(config.backend, self.model, config.n_substeps, config.contacts_per_world,
+                                config.constraints_per_world, config.max_worlds)
     self._setup_camera(config)
     self.sensor = panda.SensorIndex(self.model)
     self.tcp_pose = site_pose_fn(self.model, "tcp")  # qpos -> TCP (pos, quat), exact
@@ -165,6 +198,7 @@ class PandaTask(Env):
     metrics = {name: jnp.zeros(()) for name in terms}
     metrics.update({name: jnp.zeros(()) for name in flags})
     metrics["physics_unstable"] = jnp.zeros(())
+    metrics["physics_overflow"] = jnp.zeros(())
     zero = jnp.zeros(())
     return State(data, self.observation(data, info), zero, zero, zero, metrics, info)
 
@@ -176,16 +210,19 @@ class PandaTask(Env):
     terms, flags, info = self.evaluate(state.data, data, info)
     reward = sum(self._reward_scales.get(k, 1.0) * v for k, v in terms.items())
     unstable = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
+    overflow = self.physics.overflow(data)  # contacts were dropped: the transition is not the model's
+    invalid = unstable | overflow
     success = flags["success"]
-    terminated = success | flags.get("failure", False) | unstable
+    terminated = success | flags.get("failure", False) | invalid
     truncated = (info["step"] >= self.config.episode_length) & ~terminated
     metrics = {k: v.astype(jnp.float32) for k, v in {**terms, **flags}.items()}
     metrics["physics_unstable"] = unstable.astype(jnp.float32)
+    metrics["physics_overflow"] = overflow.astype(jnp.float32)
     obs = jnp.nan_to_num(self.observation(data, info), nan=0.0, posinf=0.0, neginf=0.0)
     return state.replace(
         data=data,
         obs=obs,
-        reward=jnp.where(unstable, 0.0, reward).astype(jnp.float32),
+        reward=jnp.where(invalid, 0.0, reward).astype(jnp.float32),
         done=(terminated | truncated).astype(jnp.float32),
         truncated=truncated.astype(jnp.float32),
         metrics=metrics,
