@@ -12,8 +12,13 @@ Every row is measured in this run, on this machine:
 * ``mujoco.rollout[<n>t]``: the reference: ``mujoco.rollout`` of the same model on ``n`` threads
   (all cores, and 1), random controls in the actuators' ranges, the same number of physics steps as
   the row it stands beside, in one call (the most favourable way to call it).
-* ``playground-mjx``: MuJoCo Playground's PandaPickCube (``impl='jax'``) under ``jit(vmap(step))``,
-  when ``mujoco_playground`` can be imported (see benchmarks/README.md).
+* ``mjx`` / ``warp`` / ``native`` with ``--modes physics``: the same task's bare physics, a scan of
+  ``vmap(physics.step)`` from the task's reset states under random controls (no task logic, no
+  auto-reset), beside the full env step of ``--modes env`` (the default): the cost of the task code.
+* ``playground-jax`` / ``playground-warp``: MuJoCo Playground's PandaPickCube (``impl`` of
+  ``--playground-impls``) under ``jit(vmap(step))``, when ``mujoco_playground`` can be imported (see
+  benchmarks/README.md); ``pg_ratio`` of our rows is physics steps/s over Playground's of the same
+  implementation (mjx = jax) and env count, measured in the same run.
 
 ``compile_s`` is the lowering and compilation of the timed program, measured apart; throughput is
 the best of ``--repeats`` timed runs, each run interleaved with the reference's, because a shared
@@ -47,6 +52,12 @@ def parse_args(argv=None):
   p.add_argument("--envs", type=str, default=None,
                  help="comma-separated env counts (default: 1,16,64,256,1024; quick: 1,64)")
   p.add_argument("--backends", type=str, default="mjx,native", help="comma-separated backends")
+  p.add_argument("--tasks", type=str, default=None,
+                 help="comma-separated task names (instead of --cubes)")
+  p.add_argument("--modes", type=str, default="env",
+                 help="comma-separated: 'env' (BatchedEnv.step) and/or 'physics' (vmap(physics.step) alone)")
+  p.add_argument("--playground-impls", type=str, default="jax",
+                 help="comma-separated MJX implementations of the Playground rows: jax, warp")
   p.add_argument("--cubes", type=str, default=None,
                  help="comma-separated cube counts (default: 1,3,5; quick: 1). 1 is the task "
                  f"{TASK}; others a registered task with that many cubes, else the bare scene")
@@ -81,6 +92,8 @@ class Row:
   ratio: float | None = None
   variant: str = ""
   note: str = ""
+  mode: str = "env"
+  pg_ratio: float | None = None
 
 
 # ---- measurements ---------------------------------------------------------------------------------
@@ -194,6 +207,36 @@ def physics_program(physics, model, initial_qpos, num_envs, steps):
   return init, rollout
 
 
+def task_physics_program(env, num_envs, steps):
+  """(init, rollout) of `vmap(env.physics.step)` alone, from `num_envs` of the task's reset states,
+  under uniform random controls in the actuators' ranges: the task's physics without its code."""
+  import jax  # pylint: disable=import-outside-toplevel
+  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
+
+  model, physics = env.model, env.physics
+  lo = jnp.asarray(model.actuator_ctrlrange[:, 0], jnp.float32)
+  hi = jnp.asarray(model.actuator_ctrlrange[:, 1], jnp.float32)
+
+  def init(key):
+    return jax.vmap(env.reset)(jax.random.split(key, num_envs)).data
+
+  def rollout(data, key):
+    def body(data, k):
+      ctrl = jax.random.uniform(k, (num_envs, model.nu), minval=lo, maxval=hi)
+      return jax.vmap(physics.step)(data, ctrl), ()
+
+    data, _ = jax.lax.scan(body, data, jax.random.split(key, steps))
+    return data, data.qpos.sum()
+
+  return init, rollout
+
+
+def physics_lib_budget(n_cubes):
+  from mjx_envs.tasks.base import contact_budget  # pylint: disable=import-outside-toplevel
+
+  return contact_budget(n_cubes)
+
+
 def time_program(init, rollout, repeats, between=None):
   """compile_s, [run seconds]; `between()` (the reference) runs before each timed run."""
   import jax  # pylint: disable=import-outside-toplevel
@@ -246,8 +289,12 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
   from mjx_envs import panda, physics as physics_lib  # pylint: disable=import-outside-toplevel
 
   rows = []
-  for n_cubes in cubes:
-    task = find_task_with_cubes(n_cubes)
+  modes = [m for m in args.modes.split(",") if m]
+  targets = [(None, t) for t in args.tasks.split(",") if t] if args.tasks else [(c, None) for c in cubes]
+  for n_cubes, task in targets:
+    task = task or find_task_with_cubes(n_cubes)
+    if n_cubes is None:
+      n_cubes = len(mjx_envs.make(task, backend="native").cubes)
     if task is not None:
       proto = mjx_envs.make(task, backend="native")
       model, n_substeps, label = proto.model, proto.config.n_substeps, task
@@ -259,14 +306,19 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
       nstep = steps * n_substeps
       ref_samples, reference = interleaved_references(refs, num_envs, nstep)
 
-      for backend in backends:
-        log(f"  {backend:7s} {label} {num_envs:5d} envs x {steps} steps ...")
+      for backend, mode in [(b, m) for b in backends for m in (modes if task else ["physics"])]:
+        log(f"  {backend:7s} {mode:7s} {label} {num_envs:5d} envs x {steps} steps ...")
         if task is not None:
-          env = mjx_envs.make(task, backend=backend)
-          init, rollout = env_program(env, num_envs, steps)
-          note = "BatchedEnv.step, auto-reset"
+          env = mjx_envs.make(task, backend=backend, max_worlds=num_envs)
+          if mode == "env":
+            init, rollout = env_program(env, num_envs, steps)
+            note = "BatchedEnv.step, auto-reset"
+          else:
+            init, rollout = task_physics_program(env, num_envs, steps)
+            note = "vmap(physics.step) from the task's reset states"
         else:
-          phys = physics_lib.make_physics(backend, model, n_substeps)
+          phys = physics_lib.make_physics(backend, model, n_substeps, *physics_lib_budget(n_cubes),
+                                          max_worlds=num_envs)
           qpos0 = model.qpos0.copy()
           qpos0[:7], qpos0[7:9] = panda.HOME_QPOS, panda.FINGER_OPEN
           init, rollout = physics_program(phys, model, qpos0, num_envs, steps)
@@ -275,7 +327,7 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
         best = min(samples)
         rows.append(Row(backend, label, num_envs, n_cubes, num_envs * nstep / best,
                         num_envs * steps / best, compile_s, n_substeps, steps,
-                        [round(s, 5) for s in samples], note=note))
+                        [round(s, 5) for s in samples], note=note, mode=mode))
         log(f"    {rows[-1].physics_steps_per_s:10,.0f} physics steps/s, compile {compile_s:.1f} s")
       if not backends:
         for _ in range(repeats):
@@ -293,51 +345,73 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
 
 def ref_threads(args):
   ncpu = os.cpu_count() or 1
-  return sorted({ncpu if t == "all" else int(t) for t in args.ref_threads.split(",") if t})
+  return sorted({ncpu if t == "all" else int(t) for t in args.ref_threads.split(",") if t and t != "none"})
 
 
 def playground_rows(args, envs, repeats, budget, log):
-  """PandaPickCube of MuJoCo Playground (impl='jax'), with its own rollout reference."""
+  """PandaPickCube of MuJoCo Playground for each of `--playground-impls`, with its own rollout reference."""
   if importlib.util.find_spec("mujoco_playground") is None:
     log("  playground: mujoco_playground not importable, skipped")
     return []
-  import jax  # pylint: disable=import-outside-toplevel
+  rows = []
+  for impl in [i for i in args.playground_impls.split(",") if i]:
+    rows += _playground_impl_rows(args, impl, envs, repeats, budget, log)
+  return rows
+
+
+# Playground's PandaPickCube warp config budgets 24 contacts per world (naconmax = 24 * 2048 for 2048 envs).
+PLAYGROUND_CONTACTS_PER_WORLD = 24
+
+
+def _playground_impl_rows(args, impl, envs, repeats, budget, log):
   from mujoco_playground import registry  # pylint: disable=import-outside-toplevel
 
-  env = registry.load("PandaPickCube", config_overrides={"impl": "jax"})
-  n_substeps = int(round(env.dt / env.sim_dt))
-  model = env.mj_model
-  refs = {nt: Reference(model, nt, _pg_state(model)) for nt in ref_threads(args)}
   rows = []
   for num_envs in envs:
-    steps = steps_for(num_envs, n_substeps, budget)
-    nstep = steps * n_substeps
-    ref_samples, reference = interleaved_references(refs, num_envs, nstep)
+    overrides = {"impl": impl}
+    if impl == "warp":
+      overrides.update(naconmax=PLAYGROUND_CONTACTS_PER_WORLD * num_envs,
+                       naccdmax=PLAYGROUND_CONTACTS_PER_WORLD * num_envs)
+    env = registry.load("PandaPickCube", config_overrides=overrides)
+    n_substeps = int(round(env.dt / env.sim_dt))
+    model = env.mj_model
+    refs = {nt: Reference(model, nt, _pg_state(model)) for nt in ref_threads(args)}
+    rows += _playground_env_rows(env, impl, model, n_substeps, refs, num_envs, repeats, budget, log)
+    for ref in refs.values():
+      ref.close()
+  return rows
 
-    def init(key):
-      return jax.vmap(env.reset)(jax.random.split(key, num_envs))
 
-    def rollout(state, key):
-      def body(state, k):
-        action = jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-        state = jax.vmap(env.step)(state, action)
-        return state, state.reward
+def _playground_env_rows(env, impl, model, n_substeps, refs, num_envs, repeats, budget, log):
+  import jax  # pylint: disable=import-outside-toplevel
 
-      state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
-      return state, rewards.sum()
+  rows = []
+  steps = steps_for(num_envs, n_substeps, budget)
+  nstep = steps * n_substeps
+  ref_samples, reference = interleaved_references(refs, num_envs, nstep)
 
-    log(f"  playground PandaPickCube {num_envs:5d} envs x {steps} steps ...")
-    compile_s, samples = time_program(init, rollout, repeats, between=reference)
-    best = min(samples)
-    rows.append(Row("playground-mjx", "PandaPickCube", num_envs, 1, num_envs * nstep / best,
-                    num_envs * steps / best, compile_s, n_substeps, steps,
-                    [round(s, 5) for s in samples], note="jit(vmap(step)), no auto-reset"))
-    for nt, s in ref_samples.items():
-      rows.append(Row(f"mujoco.rollout[{nt}t]", "PandaPickCube", num_envs, 1,
-                      num_envs * nstep / min(s), num_envs * steps / min(s), 0.0, n_substeps,
-                      steps, [round(x, 5) for x in s], note="native reference on Playground's model"))
-  for ref in refs.values():
-    ref.close()
+  def init(key):
+    return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
+  def rollout(state, key):
+    def body(state, k):
+      action = jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+      state = jax.vmap(env.step)(state, action)
+      return state, state.reward
+
+    state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
+    return state, rewards.sum()
+
+  log(f"  playground PandaPickCube impl={impl} {num_envs:5d} envs x {steps} steps ...")
+  compile_s, samples = time_program(init, rollout, repeats, between=reference)
+  best = min(samples)
+  rows.append(Row(f"playground-{impl}", "PandaPickCube", num_envs, 1, num_envs * nstep / best,
+                  num_envs * steps / best, compile_s, n_substeps, steps,
+                  [round(s, 5) for s in samples], note="jit(vmap(step)), no auto-reset"))
+  for nt, s in ref_samples.items():
+    rows.append(Row(f"mujoco.rollout[{nt}t]", "PandaPickCube", num_envs, 1,
+                    num_envs * nstep / min(s), num_envs * steps / min(s), 0.0, n_substeps,
+                    steps, [round(x, 5) for x in s], note="native reference on Playground's model"))
   return rows
 
 
@@ -474,20 +548,27 @@ def add_ratios(rows):
     ref = refs.get((r.task, r.num_envs))
     if r.ratio is None and ref:
       r.ratio = r.physics_steps_per_s / ref
-  # Playground rows: also against the reference on our task's model.
+  # Per physics step against Playground's PandaPickCube of the same implementation and env count.
+  pg = {(r.backend.split("-", 1)[1], r.num_envs): r.physics_steps_per_s for r in rows
+        if r.backend.startswith("playground-")}
+  for r in rows:
+    ref = pg.get(({"mjx": "jax"}.get(r.backend, r.backend), r.num_envs))
+    if ref and not r.backend.startswith("playground-"):
+      r.pg_ratio = r.physics_steps_per_s / ref
   return rows
 
 
 def print_table(rows, out=sys.stdout):
-  head = (f"{'backend':20s} {'task':26s} {'cubes':>5s} {'envs':>5s} {'physics/s':>11s} "
-          f"{'env steps/s':>11s} {'compile_s':>9s} {'ratio':>6s}  variant")
+  head = (f"{'backend':20s} {'mode':7s} {'task':29s} {'cubes':>5s} {'envs':>5s} {'physics/s':>11s} "
+          f"{'env steps/s':>11s} {'compile_s':>9s} {'ratio':>6s} {'pg_ratio':>8s}  variant")
   print(head, file=out)
   print("-" * len(head), file=out)
   for r in rows:
     ratio = f"{r.ratio:6.2f}" if r.ratio is not None else "     -"
-    print(f"{r.backend:20s} {r.task:26s} {r.n_cubes:5d} {r.num_envs:5d} "
-          f"{r.physics_steps_per_s:11,.0f} {r.env_steps_per_s:11,.0f} {r.compile_s:9.1f} {ratio}  "
-          f"{r.variant}", file=out)
+    pg_ratio = f"{r.pg_ratio:8.2f}" if r.pg_ratio is not None else "       -"
+    print(f"{r.backend:20s} {r.mode:7s} {r.task:29s} {r.n_cubes:5d} {r.num_envs:5d} "
+          f"{r.physics_steps_per_s:11,.0f} {r.env_steps_per_s:11,.0f} {r.compile_s:9.1f} {ratio} "
+          f"{pg_ratio}  {r.variant}", file=out)
 
 
 def write_json(path, payload):

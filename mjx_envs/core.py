@@ -18,15 +18,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_envs.physics import mjx
-
 
 @struct.dataclass
 class State:
   """One environment's state. Under `BatchedEnv` every leaf gains a leading [num_envs] axis.
 
   Attributes:
-    data: physics state of the backend (an `mjx.Data` or the native backend's `PhysicsState`).
+    data: physics state of the backend (an `mjx.Data`, or the warp or native backend's state struct).
     obs: [observation_size] float32 observation (ending with a flattened image when the env's
       `image_shape` is not None).
     reward: [] float32 reward of the last transition.
@@ -72,28 +70,6 @@ class Env:
   @property
   def episode_length(self) -> int:
     raise NotImplementedError
-
-
-def _is_mjx_data(x) -> bool:
-  return isinstance(x, mjx.Data)
-
-
-def tree_take(tree: Any, i: jax.Array) -> Any:
-  """Element `i` along the leading axis of every leaf of `tree`; an `mjx.Data` indexes itself, so that
-  MuJoCo Warp's buffers shared by all worlds stay whole."""
-  return jax.tree.map(lambda x: x[i], tree, is_leaf=_is_mjx_data)
-
-
-def tree_where(cond: jax.Array, new: Any, old: Any) -> Any:
-  """`new` where the scalar `cond` holds, else `old`, leaf by leaf (use inside vmap); an `mjx.Data`
-  merges through `mjx.Data.where`, which keeps MuJoCo Warp's shared buffers of `old`."""
-
-  def pick(n, o):
-    if isinstance(o, mjx.Data):
-      return o.where(cond, n)
-    return jnp.where(cond, n, o)
-
-  return jax.tree.map(pick, new, old, is_leaf=_is_mjx_data)
 
 
 class BatchedEnv:
@@ -172,8 +148,10 @@ class BatchedEnv:
       fresh = (fresh.data, fresh.obs, fresh.info)
       # slot[i]: env i's place in this chunk, -1 for envs not in it (index n is the spill cell).
       slot = jnp.full((n + 1,), -1, jnp.int32).at[ids].set(jnp.arange(k, dtype=jnp.int32))[:n]
-      return jax.vmap(lambda s, old: tree_where(s >= 0, tree_take(fresh, jnp.maximum(s, 0)), old))(
-          slot, merged)
+      taken = jax.tree.map(lambda x: x[jnp.maximum(slot, 0)], fresh)  # [n, ...] env i's fresh state
+      keep = slot < 0
+      return jax.tree.map(lambda old, new: jnp.where(keep.reshape(keep.shape + (1,) * (old.ndim - 1)),
+                                                      old, new), merged, taken)
 
     num_chunks = -(-jnp.sum(done.astype(jnp.int32)) // k)
     data, obs, info = jax.lax.fori_loop(0, num_chunks, reset_chunk, (state.data, state.obs, state.info))

@@ -26,6 +26,7 @@ import io
 import jax
 import jax.numpy as jnp
 import mujoco
+from flax import struct
 
 # mujoco.mjx prints "Failed to import warp" on import when warp-lang is absent; that is only news to
 # someone who asked for the warp backend, who gets a clear error from `WarpPhysics` instead.
@@ -94,6 +95,34 @@ class MjxPhysics:
     return jnp.zeros((), bool)
 
 
+@struct.dataclass
+class WarpState:
+  """The warp backend's physics state of one world (leading batch axes under vmap): what MuJoCo
+  carries from one step to the next, and the sensors the tasks read.
+
+  MuJoCo Warp's `mjx.Data` also holds buffers shared by every world of a call (contacts, their count)
+  and derived per-world arrays that each step recomputes; those live only inside `step`, rebuilt from
+  a template, so that every leaf here is per world and the state batches, merges (`jnp.where`),
+  shards and checkpoints like the other backends'.
+
+  Attributes:
+    time: [] simulation time [s].
+    qpos: [nq]; qvel: [nv]; act: [na]; ctrl: [nu] (of the last step).
+    qacc_warmstart: [nv] the constraint solver's warm start.
+    sensordata: [nsensordata], as MuJoCo leaves it after the last mj_step.
+    overflow: [] int32, MuJoCo Warp's overflow bits of the last control step (0 after `init`).
+  """
+
+  time: jax.Array
+  qpos: jax.Array
+  qvel: jax.Array
+  act: jax.Array
+  ctrl: jax.Array
+  qacc_warmstart: jax.Array
+  sensordata: jax.Array
+  overflow: jax.Array
+
+
 class WarpPhysics(MjxPhysics):
   """MJX's MuJoCo Warp implementation (`impl="warp"`).
 
@@ -102,8 +131,6 @@ class WarpPhysics(MjxPhysics):
   constraint rows per world. A step that needs more sets a per-world overflow flag (the contacts
   beyond the buffer are dropped); `overflow` reads it, and tasks end such an episode with
   `metrics["physics_overflow"] = 1`, so a budget that is too small is reported, never silent.
-  Physics states carry the shared buffers unbatched: merge them with `mjx.Data.where`, not a
-  `jax.tree.map` (`mjx_envs.core.tree_where` does).
   """
 
   name = "warp"
@@ -134,15 +161,24 @@ class WarpPhysics(MjxPhysics):
   def _make_data(self, model):
     return mjx.make_data(model, impl="warp", naconmax=self.naconmax, njmax=self.constraints_per_world)
 
-  def step(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
-    """`n_substeps` physics steps under a constant `ctrl`; the overflow flags (sticky in MuJoCo Warp)
-    are cleared first, so that `overflow` reports this control step's."""
-    impl = data._impl  # pylint: disable=protected-access  (MJX's documented access to Warp fields)
-    data = data.replace(_impl=impl.replace(overflow=jnp.zeros_like(impl.overflow)))
-    return super().step(data, ctrl)
+  def _state(self, data: mjx.Data) -> WarpState:
+    overflow = data._impl.overflow  # pylint: disable=protected-access  (MJX's access to Warp fields)
+    return WarpState(data.time, data.qpos, data.qvel, data.act, data.ctrl, data.qacc_warmstart,
+                     data.sensordata, overflow.astype(jnp.int32))
 
-  def overflow(self, data: mjx.Data) -> jax.Array:
-    return (data._impl.overflow & WARP_OVERFLOW_BITS) != 0  # pylint: disable=protected-access
+  def init(self, qpos: jax.Array, qvel: jax.Array, act: jax.Array, ctrl: jax.Array) -> WarpState:
+    """A physics state at (qpos, qvel, act) with `ctrl` applied, its sensors computed."""
+    return self._state(super().init(qpos, qvel, act, ctrl))
+
+  def step(self, state: WarpState, ctrl: jax.Array) -> WarpState:
+    """`n_substeps` physics steps under a constant `ctrl`, from a `mjx.Data` rebuilt on the template
+    (its overflow flags, sticky in MuJoCo Warp, cleared: `overflow` reports this control step's)."""
+    data = self._template.replace(time=state.time, qpos=state.qpos, qvel=state.qvel, act=state.act,
+                                  qacc_warmstart=state.qacc_warmstart)
+    return self._state(super().step(data, ctrl))
+
+  def overflow(self, state: WarpState) -> jax.Array:
+    return (state.overflow & WARP_OVERFLOW_BITS) != 0
 
 
 def make_physics(backend: str, model: mujoco.MjModel, n_substeps: int, contacts_per_world: int = 0,
