@@ -166,11 +166,22 @@ def run_functions(trainer: Trainer, mesh: jax.sharding.Mesh) -> tuple[Callable, 
 
 @functools.lru_cache(maxsize=8)
 def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, updates_per_chunk: int,
-             mesh: jax.sharding.Mesh):
+             mesh: jax.sharding.Mesh, worlds: int):
   """(env, trainer, init, run_chunk) for these static settings, built once per process: a later sweep
   with other swept *values* (or a resume) reuses the compiled programs, since those values are traced.
-  `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`)."""
-  env = mjx_envs.make(task, **json.loads(task_options))
+  `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`); `worlds`
+  is the most envs one device steps in one call (its runs x envs), which the warp backend's shared
+  contact buffer is sized for."""
+  options = json.loads(task_options)
+  env = mjx_envs.make(task, **options)
+  if env.config.backend == "warp" if hasattr(env, "config") else False:
+    if mesh.size > 1:
+      raise ValueError(
+          f"backend 'warp' runs on one device per process (MuJoCo Warp models are not sharded across "
+          f"devices), but the sweep's mesh has {mesh.size}: use --devices 1 (one process per GPU) or "
+          "backend 'mjx'")
+    if "max_worlds" not in options:
+      env = mjx_envs.make(task, **options, max_worlds=worlds)
   trainer = make_train(env, config, total_steps, updates_per_chunk)
   return (env, trainer) + run_functions(trainer, mesh)
 
@@ -213,9 +224,10 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
   grid = build_grid(cfg)
   task_options = _task_options(cfg)
   layout = sharding.RunLayout(sharding.run_mesh(cfg.devices), len(grid.configs) * len(grid.seeds))
+  worlds = layout.padded_runs // layout.num_devices * max(cfg.ppo.num_envs, cfg.eval_episodes)
   env, trainer, init, run_chunk = _program(
       cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
-      layout.mesh,
+      layout.mesh, worlds,
   )
   # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
   spec = lambda x: jax.ShapeDtypeStruct((layout.padded_runs,) + x.shape[1:], x.dtype, sharding=layout.sharding,
@@ -258,7 +270,7 @@ def run_sweep(
   shape = (len(grid.configs), len(grid.seeds))
   writer = sharding.is_writer()
   out = pathlib.Path(cfg.out)
-  config_record = _config_record(cfg, trainer, grid, prepared.task_options, layout)
+  config_record = _config_record(cfg, trainer, grid, prepared.task_options, layout, prepared.env)
   resuming = _prepare_out_dir(out, cfg, config_record, write=writer)
 
   keys, run_hparams = _run_inputs(grid)
@@ -291,6 +303,7 @@ def run_sweep(
         tic = time.perf_counter()
         state, metrics = compiled(state, hparams)
         metrics = _grid_shaped(layout.gather(metrics), shape)
+        check_physics(metrics, prepared.env)
         seconds = time.perf_counter() - tic
         run_seconds += seconds
         metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
@@ -325,6 +338,20 @@ def run_sweep(
                       prepared.task_options)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
+
+
+def check_physics(metrics: dict[str, np.ndarray], env: Any) -> None:
+  """Raises when a chunk had transitions whose contacts overflowed the physics' buffers (warp backend):
+  MuJoCo Warp drops the contacts that do not fit, so such a run would learn other physics."""
+  overflows = int(np.nansum(metrics.get("charts/physics_overflow", 0)))
+  if overflows:
+    config = getattr(env, "config", None)
+    raise RuntimeError(
+        f"{overflows} transitions overflowed the physics' contact or constraint buffers (contacts_per_world="
+        f"{getattr(config, 'contacts_per_world', '?')}, constraints_per_world="
+        f"{getattr(config, 'constraints_per_world', '?')}): raise them with --task-options, e.g. "
+        "'{\"contacts_per_world\": 64, \"constraints_per_world\": 320}'; those episodes ended with "
+        "metrics['physics_overflow'] = 1")
 
 
 def _run_inputs(grid: Grid) -> tuple[Any, HParams]:
@@ -380,13 +407,21 @@ def _json_float(x) -> float | None:
   return None if not np.isfinite(x) else float(x)
 
 
+def physics_record(env: Any) -> dict[str, Any]:
+  """The physics a run used: the resolved backend ('auto' picks one per machine) and its budgets."""
+  config = getattr(env, "config", None)
+  fields = ("backend", "timestep", "n_substeps", "contacts_per_world", "constraints_per_world", "max_worlds")
+  return {f: getattr(config, f) for f in fields if hasattr(config, f)}
+
+
 def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict,
-                   layout: sharding.RunLayout) -> dict[str, Any]:
+                   layout: sharding.RunLayout, env: Any) -> dict[str, Any]:
   sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
   sweep["out"] = str(cfg.out)
   return {
       "sweep": json.loads(json.dumps(sweep)),  # tuples -> lists, as they read back
       "task_options": task_options,
+      "physics": physics_record(env),
       "schedule": {
           "n_steps": trainer.n_steps,
           "steps_per_update": trainer.steps_per_update,

@@ -213,6 +213,9 @@ def make_train(
           "return": sums["return"] + (done * episode_return).sum(),
           "length": sums["length"] + (done * episode_length).sum(),
           "success": sums["success"] + (done * next_state.metrics["success"]).sum(),
+          # Transitions whose contacts overflowed the physics' buffers (warp backend): reported, and the
+          # sweep stops on them (ppo.sweep.check_physics).
+          "overflow": sums["overflow"] + next_state.metrics.get("physics_overflow", jnp.zeros(done.shape)).sum(),
       }
       carry = (next_state, obs_stats, episode_return * (1 - done), episode_length * (1 - done), sums)
       transition = Rollout(
@@ -221,7 +224,7 @@ def make_train(
       )
       return carry, transition
 
-    sums = {k: jnp.zeros(()) for k in ("episodes", "return", "length", "success")}
+    sums = {k: jnp.zeros(()) for k in ("episodes", "return", "length", "success", "overflow")}
     carry = (state.env_state, state.obs_stats, state.episode_return, state.episode_length, sums)
     carry, rollout = jax.lax.scan(step, carry, jax.random.split(key, n_steps))
     env_state, obs_stats, episode_return, episode_length, sums = carry
@@ -302,6 +305,7 @@ def make_train(
         "charts/episode_length": per_episode(sums["length"]),
         "charts/success_rate": per_episode(sums["success"]),
         "charts/action_std": jnp.exp(state.params.log_std).mean(),  # SB3: train/std
+        "charts/physics_overflow": sums["overflow"],
     })
     return state, metrics
 

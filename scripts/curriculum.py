@@ -147,6 +147,7 @@ def main(cfg: CurriculumConfig) -> None:
       steps = int(result.metrics["charts/env_steps"][0, 0, -1])
       row = _row(task, cfg, result, last_wall, steps, device)
       row["compile_overlapped"] = bool(i and cfg.pipeline)  # compiled while the previous task trained
+      row["physics"] = json.loads((pathlib.Path(sweep.out) / "config.json").read_text())["physics"]
       cfg.results.mkdir(parents=True, exist_ok=True)
       checkpoint.write_json(cfg.results / f"{task}.json", row)
       best = row["best"]

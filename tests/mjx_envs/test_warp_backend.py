@@ -11,6 +11,8 @@ Warp runs its kernels on the CPU too, so CI checks the same code that runs on a 
   passes silently; a BatchedEnv larger than the buffers' `max_worlds` is refused.
 """
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -137,3 +139,32 @@ def test_batched_env_larger_than_the_buffers_is_refused():
   env = mjx_envs.make(TASK, backend="warp", max_worlds=2)
   with pytest.raises(ValueError, match="max_worlds"):
     mjx_envs.BatchedEnv(env, 4)
+
+
+def _warp_sweep(out, **task_options):
+  import ppo  # pylint: disable=import-outside-toplevel
+
+  options = dict(backend="warp", episode_length=4, **task_options)
+  return ppo.SweepConfig(
+      task=TASK, out=out, ent_coefs=(0.0, 0.01), seeds=1, total_steps=4 * 8, updates_per_chunk=1,
+      eval_episodes=3, tensorboard=False, task_options=json.dumps(options),
+      ppo=ppo.PPOConfig(num_envs=4, n_steps=8, n_epochs=1, num_minibatches=2))
+
+
+def test_sweep_trains_on_warp_and_records_the_physics(tmp_path):
+  import ppo  # pylint: disable=import-outside-toplevel
+
+  result = ppo.run_sweep(_warp_sweep(tmp_path / "ok"), progress=False)
+  record = json.loads((tmp_path / "ok" / "config.json").read_text())
+  # 2 runs x max(4 envs, 3 eval episodes) worlds share the contact buffer; the backend is recorded.
+  assert record["physics"]["backend"] == "warp" and record["physics"]["max_worlds"] == 8
+  assert np.all(result.metrics["charts/physics_overflow"] == 0)
+  assert np.all(np.isfinite(result.metrics["losses/value_loss"]))
+  assert all(0.0 <= e["eval_success_rate"] <= 1.0 for e in result.summary)
+
+
+def test_sweep_stops_on_a_contact_overflow(tmp_path):
+  import ppo  # pylint: disable=import-outside-toplevel
+
+  with pytest.raises(RuntimeError, match="contacts_per_world=1"):
+    ppo.run_sweep(_warp_sweep(tmp_path / "overflow", contacts_per_world=1), progress=False)
