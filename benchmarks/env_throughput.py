@@ -53,7 +53,7 @@ def parse_args(argv=None):
                  help="comma-separated env counts (default: 1,16,64,256,1024; quick: 1,64)")
   p.add_argument("--backends", type=str, default="mjx,native", help="comma-separated backends")
   p.add_argument("--tasks", type=str, default=None,
-                 help="comma-separated task names (instead of --cubes)")
+                 help="comma-separated task names (instead of --cubes); 'none': Playground rows only")
   p.add_argument("--modes", type=str, default="env",
                  help="comma-separated: 'env' (BatchedEnv.step) and/or 'physics' (vmap(physics.step) alone)")
   p.add_argument("--playground-impls", type=str, default="jax",
@@ -290,7 +290,12 @@ def run_rows(args, envs, backends, cubes, repeats, budget, log):
 
   rows = []
   modes = [m for m in args.modes.split(",") if m]
-  targets = [(None, t) for t in args.tasks.split(",") if t] if args.tasks else [(c, None) for c in cubes]
+  if args.tasks == "none":  # Playground rows only
+    targets = []
+  elif args.tasks:
+    targets = [(None, t) for t in args.tasks.split(",") if t]
+  else:
+    targets = [(c, None) for c in cubes]
   for n_cubes, task in targets:
     task = task or find_task_with_cubes(n_cubes)
     if n_cubes is None:

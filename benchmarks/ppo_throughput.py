@@ -28,7 +28,7 @@ import tyro
 import mjx_envs
 import ppo
 from ppo import checkpoint, sharding
-from ppo.sweep import run_functions
+from ppo.sweep import make_env, physics_record, run_functions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +61,8 @@ class BenchConfig:
   """Also write the results here."""
 
 
-def bench_grid(env: mjx_envs.Env, cfg: BenchConfig, num_configs: int) -> dict:
+def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
+  env = make_env(cfg.task, json.loads(cfg.task_options), num_configs * cfg.num_envs)
   ppo_cfg = ppo.PPOConfig(
       num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches,
       network=cfg.network,
@@ -103,12 +104,13 @@ def main() -> None:
   if cfg.quick:
     cfg = dataclasses.replace(cfg, num_envs=16, updates=1, repeats=1, num_minibatches=4)
   mjx_envs.configure_cpu()  # before the first JAX computation
-  env = mjx_envs.make(cfg.task, **json.loads(cfg.task_options))
+  env = make_env(cfg.task, json.loads(cfg.task_options), cfg.num_envs)
   device = jax.devices()[0]
   print(f"task {cfg.task}, {cfg.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
         f"device {device.device_kind} ({device.platform}), {os.cpu_count()} CPU cores")
 
-  rows = [bench_grid(env, cfg, c) for c in cfg.configs]
+  print(f"physics: {physics_record(env)}")
+  rows = [bench_grid(cfg, c) for c in cfg.configs]
   base = rows[0]["steps_per_s"]
   print(f"{'configs':>7} {'compile s':>9} {'run s':>7} {'steps/s':>11} {'per config':>11} {'ratio':>6}")
   for row in rows:
@@ -122,6 +124,7 @@ def main() -> None:
         "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
         "device": {"kind": device.device_kind, "platform": device.platform, "cpu_count": os.cpu_count(),
                    "machine": platform.machine(), "jax": jax.__version__},
+        "physics": physics_record(env),
         "rows": rows,
     }
     checkpoint.atomic_write(cfg.json, lambda f: json.dump(record, f, indent=2), mode="w")
