@@ -6,8 +6,10 @@ For each registered Panda task (state observation) this prints
   same-body exclusion, `<exclude>`), the pairs whose collision every MJX-JAX step computes;
 * ``mjx slots``: MJX-JAX's contact rows per world (a fixed number per candidate pair, touching or not);
 * the contacts (``ncon``) and constraint rows (``nefc``) per world actually seen in MuJoCo's C engine
-  over random rollouts (uniform actions) and, where the task has one, a scripted rollout
-  (`mjx_envs.scripted.task_policy`), as the maximum over all steps and the mean;
+  over random rollouts (uniform actions), a scripted rollout where the task has one
+  (`mjx_envs.scripted.task_policy`), and a sweep (the closed gripper lowered to the cubes' height and
+  dragged through the scene along y, ploughing every cube into its neighbours: the most contacts a
+  world of the scene is likely to see), as the maximum over all steps and the mean;
 * ``budget``: the task's default `contacts_per_world` / `constraints_per_world` for the warp backend
   (`mjx_envs.tasks.base.contact_budget`) and the headroom over the maximum seen.
 
@@ -97,6 +99,25 @@ def rollout_usage(env, episodes: int, seed: int, policy_factory=None):
   return max(ncon), float(np.mean(ncon)), max(nefc), float(np.mean(nefc))
 
 
+def sweep_policy(env):
+  """A script that lowers the closed gripper beside the cubes and drags it through them along +y."""
+  from mjx_envs import scripted  # pylint: disable=import-outside-toplevel
+
+  controller = scripted.CartesianController(env.model, max_speed=0.3)
+  t = 0
+
+  def act(state):
+    nonlocal t
+    cubes = np.stack([np.asarray(env.cube_pos(state.data, i)) for i in range(len(env.cubes))])
+    lo, hi = cubes[:, 1].min() - 0.12, cubes[:, 1].max() + 0.12
+    x = float(np.mean(cubes[:, 0]))
+    target = [(x, lo, 0.2), (x, lo, 0.03), (x, hi, 0.03)][min(2, t // 15)]
+    t += 1
+    return scripted.waypoint_action(controller, np.asarray(state.data.qpos), np.array(target), True)
+
+  return act
+
+
 def main(argv=None):
   args = parse_args(argv)
   import mjx_envs  # pylint: disable=import-outside-toplevel
@@ -119,18 +140,19 @@ def main(argv=None):
       row["scripted"] = rollout_usage(env, 2, args.seed, lambda: scripted.task_policy(env))
     except (ValueError, AttributeError):  # no script for this task (or its config lacks the zone)
       row["scripted"] = None
+    row["sweep"] = rollout_usage(env, 1, args.seed, lambda: sweep_policy(env))
     rows.append(row)
     print(f"{name}: {row}", file=sys.stderr, flush=True)
 
-  print(f"\n{'task':30s} {'cubes':>5s} {'pairs':>5s} {'mjx slots':>9s} {'random ncon max/mean':>21s} "
-        f"{'scripted ncon':>14s} {'nefc max (rnd/scr)':>19s} {'budget':>9s}")
+  print("\n| task | cubes | candidate pairs | MJX-JAX contact rows | contacts max / mean: random | scripted "
+        "| sweep | constraint rows max: random / scripted / sweep | budget: contacts / rows |")
+  print("|---|---|---|---|---|---|---|---|---|")
+  cell = lambda u: f"{u[0]} / {u[1]:.1f}" if u else "-"
   for r in rows:
-    rnd, scr = r["random"], r["scripted"]
-    scr_con = f"{scr[0]} / {scr[1]:.1f}" if scr else "-"
-    scr_efc = f"{scr[2]}" if scr else "-"
-    print(f"{r['task']:30s} {r['cubes']:5d} {r['pairs']:5d} {r['mjx_slots']:9d} "
-          f"{rnd[0]:>11d} / {rnd[1]:<7.1f} {scr_con:>14s} {rnd[2]:>9d} / {scr_efc:<7s} "
-          f"{r['budget_contacts']:>4d} / {r['budget_rows']:<4d}")
+    rnd, scr, swp = r["random"], r["scripted"], r["sweep"]
+    print(f"| `{r['task']}` | {r['cubes']} | {r['pairs']} | {r['mjx_slots']} | {cell(rnd)} | {cell(scr)} | "
+          f"{cell(swp)} | {rnd[2]} / {scr[2] if scr else '-'} / {swp[2]} | "
+          f"{r['budget_contacts']} / {r['budget_rows']} |")
   if args.json:
     with open(args.json, "w") as f:
       json.dump(rows, f, indent=1)
