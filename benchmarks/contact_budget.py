@@ -103,17 +103,21 @@ def sweep_policy(env):
   """A script that lowers the closed gripper beside the cubes and drags it through them along +y."""
   from mjx_envs import scripted  # pylint: disable=import-outside-toplevel
 
-  controller = scripted.CartesianController(env.model, max_speed=0.3)
-  t = 0
+  controller = scripted.CartesianController(env.model, max_speed=0.5)
+  path = None
+  phase = 0
 
   def act(state):
-    nonlocal t
-    cubes = np.stack([np.asarray(env.cube_pos(state.data, i)) for i in range(len(env.cubes))])
-    lo, hi = cubes[:, 1].min() - 0.12, cubes[:, 1].max() + 0.12
-    x = float(np.mean(cubes[:, 0]))
-    target = [(x, lo, 0.2), (x, lo, 0.03), (x, hi, 0.03)][min(2, t // 15)]
-    t += 1
-    return scripted.waypoint_action(controller, np.asarray(state.data.qpos), np.array(target), True)
+    nonlocal path, phase
+    qpos = np.asarray(state.data.qpos)
+    if path is None:
+      cubes = np.stack([np.asarray(env.cube_pos(state.data, i)) for i in range(len(env.cubes))])
+      lo, hi = cubes[:, 1].min() - 0.08, cubes[:, 1].max() + 0.08
+      x = float(cubes[0, 0])  # through the first cube's row (between rows the closed gripper may pass untouched)
+      path = [np.array(p) for p in ((x, lo, 0.2), (x, lo, 0.03), (x, hi, 0.03))]
+    if phase < 2 and np.linalg.norm(controller.tcp(qpos) - path[phase]) < 0.015:
+      phase += 1
+    return scripted.waypoint_action(controller, qpos, path[phase], True)
 
   return act
 
