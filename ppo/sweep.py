@@ -164,6 +164,21 @@ def run_functions(trainer: Trainer, mesh: jax.sharding.Mesh) -> tuple[Callable, 
   return sharding.parallel(trainer.init, mesh), sharding.parallel(trainer.run_chunk, mesh, donate_argnums=0)
 
 
+def make_env(task: str, options: dict[str, Any], worlds: int, num_devices: int = 1) -> mjx_envs.Env:
+  """`mjx_envs.make(task, **options)` for a program that steps `worlds` envs per device in one call: the
+  warp backend's shared contact buffer is sized for them (unless `options` sets max_worlds), and it is
+  refused on several devices (MuJoCo Warp models are not sharded across devices)."""
+  env = mjx_envs.make(task, **options)
+  if getattr(getattr(env, "config", None), "backend", None) != "warp":
+    return env
+  if num_devices > 1:
+    raise ValueError(
+        f"backend 'warp' runs on one device per process (MuJoCo Warp models are not sharded across "
+        f"devices), but the sweep's mesh has {num_devices}: use --devices 1 (one process per GPU) or "
+        "backend 'mjx'")
+  return env if "max_worlds" in options else mjx_envs.make(task, **options, max_worlds=worlds)
+
+
 @functools.lru_cache(maxsize=8)
 def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, updates_per_chunk: int,
              mesh: jax.sharding.Mesh, worlds: int):
@@ -172,16 +187,7 @@ def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, 
   `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`); `worlds`
   is the most envs one device steps in one call (its runs x envs), which the warp backend's shared
   contact buffer is sized for."""
-  options = json.loads(task_options)
-  env = mjx_envs.make(task, **options)
-  if env.config.backend == "warp" if hasattr(env, "config") else False:
-    if mesh.size > 1:
-      raise ValueError(
-          f"backend 'warp' runs on one device per process (MuJoCo Warp models are not sharded across "
-          f"devices), but the sweep's mesh has {mesh.size}: use --devices 1 (one process per GPU) or "
-          "backend 'mjx'")
-    if "max_worlds" not in options:
-      env = mjx_envs.make(task, **options, max_worlds=worlds)
+  env = make_env(task, json.loads(task_options), worlds, mesh.size)
   trainer = make_train(env, config, total_steps, updates_per_chunk)
   return (env, trainer) + run_functions(trainer, mesh)
 

@@ -3,11 +3,11 @@
 # and 6 cubes and object_isolation; then PPO training on warp. About 9 minutes.
 source benchmarks/gpu/setup.sh
 T=reach_random_cube,remove_from_zone,extraction_distractors_a,object_isolation
-timeout 260 python3 benchmarks/env_throughput.py --tasks $T --backends warp --modes env,physics \
-  --envs 2048,8192,32768 --repeats 2 --physics-budget 4000000 --no-playground --ref-threads none --json $R/env_warp.json 2>&1 | grep -v "^Module\|^  *Devices\|^     \"" | tail -40
+timeout 230 python3 benchmarks/env_throughput.py --tasks $T --backends warp --modes env,physics \
+  --envs 2048,8192,32768 --repeats 2 --physics-budget 3000000 --no-playground --ref-threads none --json $R/env_warp.json 2>&1 | grep -v "^Module\|^  *Devices\|^     \"" | tail -40
 pack
-timeout 170 python3 benchmarks/env_throughput.py --tasks reach_random_cube,extraction_distractors_a --backends mjx \
-  --modes env,physics --envs 8192 --repeats 2 --physics-budget 4000000 --no-playground --ref-threads none --json $R/env_mjx.json 2>&1 | tail -8
+timeout 150 python3 benchmarks/env_throughput.py --tasks extraction_distractors_a,reach_random_cube --backends mjx \
+  --modes env,physics --envs 8192 --repeats 2 --physics-budget 3000000 --no-playground --ref-threads none --json $R/env_mjx.json 2>&1 | tail -8
 pack
 for t in reach_random_cube extraction_distractors_a; do
   timeout 70 python3 benchmarks/ppo_throughput.py --task $t --task-options '{"backend": "warp", "attach": true}' --configs 1 \
