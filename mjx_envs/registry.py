@@ -46,6 +46,17 @@ def make(name: str, **overrides) -> Env:
   return _lookup(name)[0](default_config(name, **overrides))
 
 
+def make_for_worlds(name: str, worlds: int, **overrides) -> Env:
+  """`make(name, **overrides)` for a program that steps `worlds` envs in one call (vmapped envs x runs):
+  the warp backend's contact buffer, shared by all of them, is sized for `worlds` unless `overrides` sets
+  `max_worlds`; other backends need no sizing."""
+  env = make(name, **overrides)
+  config = getattr(env, "config", None)
+  if getattr(config, "backend", None) != "warp" or "max_worlds" in overrides or config.max_worlds >= worlds:
+    return env
+  return make(name, **overrides, max_worlds=int(worlds))
+
+
 def _lookup(name: str):
   if name not in _REGISTRY:
     raise ValueError(f"unknown task {name!r}; registered tasks: {registered()}")

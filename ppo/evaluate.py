@@ -38,9 +38,9 @@ class Policy:
     mean, _ = self.networks.policy(self.params, obs)
     return env_action(mean)
 
-  def make_env(self) -> mjx_envs.Env:
-    """The task the policy was trained on, with the same options."""
-    return mjx_envs.make(self.meta["task"], **self.meta.get("task_options", {}))
+  def make_env(self, worlds: int = 1) -> mjx_envs.Env:
+    """The task the policy was trained on, with the same options, for `worlds` envs stepped at once."""
+    return mjx_envs.make_for_worlds(self.meta["task"], worlds, **self.meta.get("task_options", {}))
 
 
 def load(path: str | os.PathLike) -> Policy:
@@ -67,23 +67,27 @@ def episode_statistics(env: mjx_envs.Env, act: Callable[[jax.Array], jax.Array],
   """Runs `num_episodes` fresh episodes of `act` side by side to their first end (traceable).
 
   Returns:
-    [] success_rate, mean_return and mean_length over the episodes.
+    [] success_rate, mean_return and mean_length over the episodes, and physics_overflow: the
+    transitions whose contacts overflowed the physics' buffers (warp backend; 0 elsewhere).
   """
   state = jax.vmap(env.reset)(jax.random.split(key, num_episodes))
 
   def step(carry, _):
-    state, running, episode_return, length, success = carry
+    state, running, episode_return, length, success, overflow = carry
     state = jax.vmap(env.step)(state, act(state.obs))
     episode_return = episode_return + running * state.reward
     length = length + running
     success = jnp.where(running * state.done > 0, state.metrics["success"], success)
+    overflow = overflow + running * state.metrics.get("physics_overflow", jnp.zeros(num_episodes))
     running = running * (1.0 - state.done)
-    return (state, running, episode_return, length, success), None
+    return (state, running, episode_return, length, success, overflow), None
 
   zeros = jnp.zeros(num_episodes)
-  carry = (state, jnp.ones(num_episodes), zeros, zeros, zeros)
-  (_, _, episode_return, length, success), _ = jax.lax.scan(step, carry, None, length=env.episode_length)
-  return {"success_rate": success.mean(), "mean_return": episode_return.mean(), "mean_length": length.mean()}
+  carry = (state, jnp.ones(num_episodes), zeros, zeros, zeros, zeros)
+  (_, _, episode_return, length, success, overflow), _ = jax.lax.scan(step, carry, None,
+                                                                      length=env.episode_length)
+  return {"success_rate": success.mean(), "mean_return": episode_return.mean(), "mean_length": length.mean(),
+          "physics_overflow": overflow.sum()}
 
 
 def evaluate(env: mjx_envs.Env, policy: Policy, key: jax.Array, num_episodes: int = 1000) -> dict[str, float]:
@@ -96,7 +100,11 @@ def evaluate(env: mjx_envs.Env, policy: Policy, key: jax.Array, num_episodes: in
     acting = dataclasses.replace(policy, params=params, obs_stats=obs_stats)  # arguments, not constants
     return episode_statistics(env, acting.act, key, num_episodes)
 
-  return {k: float(v) for k, v in run(key, policy.params, policy.obs_stats).items()}
+  stats = {k: float(v) for k, v in run(key, policy.params, policy.obs_stats).items()}
+  if stats["physics_overflow"]:
+    raise RuntimeError(f"{stats['physics_overflow']:.0f} evaluation transitions overflowed the physics' contact "
+                       "buffers: build the env with mjx_envs.make_for_worlds(task, num_episodes, ...)")
+  return stats
 
 
 def run_statistics(env: mjx_envs.Env, networks: Networks, normalize_observations: bool,

@@ -168,15 +168,13 @@ def make_env(task: str, options: dict[str, Any], worlds: int, num_devices: int =
   """`mjx_envs.make(task, **options)` for a program that steps `worlds` envs per device in one call: the
   warp backend's shared contact buffer is sized for them (unless `options` sets max_worlds), and it is
   refused on several devices (MuJoCo Warp models are not sharded across devices)."""
-  env = mjx_envs.make(task, **options)
-  if getattr(getattr(env, "config", None), "backend", None) != "warp":
-    return env
-  if num_devices > 1:
+  env = mjx_envs.make_for_worlds(task, worlds, **options)
+  if getattr(getattr(env, "config", None), "backend", None) == "warp" and num_devices > 1:
     raise ValueError(
         f"backend 'warp' runs on one device per process (MuJoCo Warp models are not sharded across "
         f"devices), but the sweep's mesh has {num_devices}: use --devices 1 (one process per GPU) or "
         "backend 'mjx'")
-  return env if "max_worlds" in options else mjx_envs.make(task, **options, max_worlds=worlds)
+  return env
 
 
 @functools.lru_cache(maxsize=8)
@@ -335,6 +333,7 @@ def run_sweep(
   if evaluate is not None:
     tic = time.perf_counter()
     stats = layout.gather(evaluate(state.params, state.obs_stats, eval_keys))
+    check_physics({"charts/physics_overflow": stats["physics_overflow"]}, prepared.env)
     for entry, success, ret in zip(summary, stats["success_rate"], stats["mean_return"]):
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic

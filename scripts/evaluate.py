@@ -31,7 +31,7 @@ def main() -> None:
   mjx_envs.configure_cpu()  # before the first JAX computation
   path = cfg.policy / "best_policy.msgpack" if cfg.policy.is_dir() else cfg.policy
   policy = ppo.load_policy(path)
-  result = ppo.evaluate(policy.make_env(), policy, jax.random.PRNGKey(cfg.seed), cfg.episodes)
+  result = ppo.evaluate(policy.make_env(cfg.episodes), policy, jax.random.PRNGKey(cfg.seed), cfg.episodes)
   print(json.dumps({"policy": str(path), "task": policy.meta["task"], "episodes": cfg.episodes, **result}))
 
 
