@@ -63,6 +63,13 @@ class RunLayout:
 
     return jax.tree.map(put, tree)
 
+  def abstract(self, tree: Any) -> Any:
+    """Leaves [R or padded_runs, ...] -> `jax.ShapeDtypeStruct`s [padded_runs, ...] split over the mesh:
+    what `shard` makes of them, for compiling a program ahead of its inputs."""
+    return jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((self.padded_runs,) + tuple(x.shape[1:]), x.dtype, sharding=self.sharding,
+                                       weak_type=getattr(x, "weak_type", False)), tree)
+
   def gather(self, tree: Any) -> Any:
     """Global leaves [padded_runs, ...] -> NumPy [R, ...] on every process, the padding dropped."""
     return jax.tree.map(lambda x: x[: self.num_runs], multihost_utils.process_allgather(tree, tiled=True))
@@ -95,7 +102,9 @@ def parallel(fn: Callable, mesh: Mesh, donate_argnums: int | tuple[int, ...] = (
   # check_vma=False: `fn` is one run's code, unaware of the mesh (its scan carries start as constants
   # that the check would ask to be marked device-varying), and it has no collectives to check.
   blocks = jax.shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-  return jax.jit(blocks, donate_argnums=donate_argnums)
+  # out_shardings stated: without it, jit gives a zero-size output leaf (MJX's Data has several, e.g.
+  # `history` [R, B, 0]) a replicated sharding, which a program compiled for P('runs') inputs rejects.
+  return jax.jit(blocks, out_shardings=NamedSharding(mesh, spec), donate_argnums=donate_argnums)
 
 
 def is_writer() -> bool:

@@ -234,10 +234,8 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
       layout.mesh, worlds,
   )
   # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
-  spec = lambda x: jax.ShapeDtypeStruct((layout.padded_runs,) + x.shape[1:], x.dtype, sharding=layout.sharding,
-                                        weak_type=getattr(x, "weak_type", False))
-  keys, hparams = jax.tree.map(spec, _run_inputs(grid))
-  state = jax.tree.map(spec, jax.eval_shape(init, keys, hparams))
+  keys, hparams = layout.abstract(_run_inputs(grid))
+  state = layout.abstract(jax.eval_shape(init, keys, hparams))
   evaluate = None
   if cfg.eval_episodes > 0:
     evaluate = sharding.parallel(

@@ -151,6 +151,73 @@ print("ok")
   assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-4000:]
 
 
+PANDA_STATE_CODE = r"""
+import sys
+import jax, jax.numpy as jnp, numpy as np, mjx_envs
+mjx_envs.configure_cpu(4)
+import ppo
+from ppo import sharding, sweep
+backend = sys.argv[1]
+env = mjx_envs.make("reach_random_cube", backend=backend, episode_length=2)
+trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=2, n_steps=2, n_epochs=1, num_minibatches=1, hidden_sizes=(4,)),
+                         total_steps=4, updates_per_chunk=1)
+layout = sharding.RunLayout(sharding.run_mesh(), 3)  # 3 runs padded to 4, one a device
+keys = np.asarray(jax.random.split(jax.random.PRNGKey(0), 3))
+hparams = jax.tree.map(lambda x: np.full(3, x, np.float32), ppo.HParams())
+# The real train state of this task, every leaf filled from the run's key: MJX's Data has zero-size
+# leaves (history, plugin_state, mocap_pos, ...), the native backend's has none.
+shapes = jax.eval_shape(trainer.init, keys[0], jax.tree.map(lambda x: x[0], hparams))
+empty = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(shapes) if x.size == 0]
+print("zero-size leaves:", empty)
+fill = lambda key, hp: jax.tree.map(lambda x: jnp.full(x.shape, key[0] % 7, x.dtype), shapes)
+init = sharding.parallel(fill, layout.mesh)
+state = init(layout.shard(keys), layout.shard(hparams))
+# A chunk compiled ahead of its inputs, from their shapes, as prepare_sweep compiles run_chunk.
+chunk = sharding.parallel(lambda s, hp: s, layout.mesh, donate_argnums=0)
+compiled = chunk.lower(layout.abstract(state), layout.abstract(layout.shard(hparams))).compile()
+state = compiled(state, layout.shard(hparams))
+state = compiled(state, layout.shard(hparams))  # its own outputs are valid inputs too
+for leaf in jax.tree.leaves(state):
+  assert leaf.sharding == layout.sharding, leaf.sharding
+for x, shape in zip(jax.tree.leaves(layout.gather(state)), jax.tree.leaves(shapes)):
+  want = np.stack([np.full(shape.shape, k % 7).astype(shape.dtype) for k in keys[:, 0]])
+  np.testing.assert_array_equal(x, want)
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("backend", ["mjx", "native"])
+def test_panda_task_state_runs_on_four_host_devices(backend):
+  """A Panda task's whole train state (MJX's Data has zero-size leaves) comes out of the sweep's init split
+  over the runs, so the chunk compiled for that layout takes it (issue 17, item 0: every Panda task on
+  `mjx` crashed a multi-device sweep). The full sweep on 4 devices: the slow test below."""
+  result = subprocess.run([sys.executable, "-c", PANDA_STATE_CODE, backend], cwd=ROOT, env=_env(None),
+                          capture_output=True, text=True, timeout=300)
+  assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-4000:]
+  if backend == "mjx":
+    assert "history" in result.stdout  # the case that failed: zero-size leaves in the state
+
+
+@pytest.mark.slow
+def test_panda_sweep_on_four_host_devices_equals_one_device(tmp_path):
+  """scripts/sweep.py --devices 4 on reach_random_cube (mjx backend, tiny sizes) trains, and every run
+  equals the one-device sweep within float rounding."""
+  args = ["--task", "reach_random_cube", "--ent-coefs", "0", "0.01", "--clip-ranges", "0.1", "0.2", "--seeds", "1",
+          "--num-envs", "2", "--n-steps", "4", "--n-epochs", "1", "--num-minibatches", "1", "--hidden-sizes", "8",
+          "--total-steps", "16", "--updates-per-chunk", "1", "--task-options", '{"episode_length": 4}',
+          "--no-tensorboard"]
+  for devices in (4, 1):
+    proc = subprocess.Popen([sys.executable, "scripts/sweep.py", *args, "--devices", str(devices),
+                             "--out", str(tmp_path / str(devices))], cwd=ROOT, env=_env(None),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert f"on {devices} device(s)" in _finish(proc, timeout=1200)
+  for name in ("metrics.npz", "checkpoint.npz"):
+    with np.load(tmp_path / "4" / name) as got, np.load(tmp_path / "1" / name) as want:
+      for key in want.files:
+        if "sps" not in key:
+          np.testing.assert_allclose(got[key], want[key], rtol=1e-4, atol=1e-5, err_msg=f"{name} {key}")
+
+
 def test_more_devices_than_visible_is_a_clear_error(tmp_path):
   with pytest.raises(ValueError, match="devices=2, but 1 cpu device"):
     sharding.run_mesh(2)
