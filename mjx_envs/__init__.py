@@ -7,13 +7,14 @@ On CPU call `mjx_envs.configure_cpu()` before the first JAX computation (see `mj
 """
 
 from mjx_envs.xla import CPU_XLA_FLAGS, configure_cpu
-from mjx_envs.core import BatchedEnv, Env, State
+from mjx_envs.core import BatchedEnv, Env, State, check_action
 from mjx_envs.registry import default_config, make, make_for_worlds, register, registered
 from mjx_envs import tasks  # noqa: F401  (registers the tasks)
 
 __all__ = [
     "BatchedEnv",
     "CPU_XLA_FLAGS",
+    "check_action",
     "Env",
     "State",
     "configure_cpu",

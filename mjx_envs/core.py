@@ -157,3 +157,10 @@ class BatchedEnv:
     data, obs, info = jax.lax.fori_loop(0, num_chunks, reset_chunk, (state.data, state.obs, state.info))
     info = dict(info, rng=carry_rng, final_obs=state.obs)
     return state.replace(data=data, obs=obs, info=info)
+
+
+def check_action(action: jax.Array, action_size: int) -> None:
+  """Raises ValueError unless `action` is one env's [action_size] vector (checked at trace time, so that
+  a wrong-sized action fails loudly instead of being read with clamped indices or cut short)."""
+  if jnp.shape(action) != (action_size,):
+    raise ValueError(f"action must have shape ({action_size},), got {jnp.shape(action)}")

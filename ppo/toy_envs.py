@@ -67,6 +67,7 @@ class PointReach(mjx_envs.Env):
     return mjx_envs.State(data, self._observation(data), zero, zero, zero, metrics, info)
 
   def step(self, state: mjx_envs.State, action: jax.Array) -> mjx_envs.State:
+    mjx_envs.check_action(action, self.action_size)
     cfg = self.config
     action = jnp.clip(action, -1.0, 1.0)
     pos = jnp.clip(state.data.pos + cfg.max_speed * action, -cfg.arena, cfg.arena)

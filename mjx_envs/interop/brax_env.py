@@ -234,6 +234,7 @@ class FromBrax(mjx_envs.Env):
                           self._metrics(inner.metrics), info)
 
   def step(self, state: mjx_envs.State, action: jax.Array) -> mjx_envs.State:
+    mjx_envs.check_action(action, self.action_size)
     inner = self.env.step(state.data, action)
     step = state.info["step"] + 1
     terminated = jnp.asarray(inner.done, jnp.float32) > 0

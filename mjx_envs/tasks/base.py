@@ -7,6 +7,11 @@ what it observes beyond the robot (`task_observation`), and how a transition is 
     action -> controls -> physics (n_substeps) -> grasp -> reward terms & flags -> observation
            -> done
 
+Actions are [8] vectors (another shape is a ValueError), clipped to [-1, 1]. A NaN entry (a diverged
+policy) is simulated as 0, and the transition ends the episode (terminated, not truncated) with
+reward 0 and the flag `invalid_action` = 1 in the metrics, on every backend alike; so a bad action
+neither poisons the physics state nor passes unnoticed.
+
 Observation modes (`obs_mode`): "state" is Table 3.1 (robot part, then the task's low-dimensional
 state); "vision" is the robot part, then an image of a fixed camera (`mjx_envs.camera`) flattened in
 [H, W, C] order, replacing the task's state (the thesis's vision-based state-space, §3.2/§3.3): the
@@ -42,7 +47,7 @@ import mujoco
 from mujoco import mjx
 
 from mjx_envs import camera, panda
-from mjx_envs.core import Env, State
+from mjx_envs.core import Env, State, check_action
 from mjx_envs.physics import make_physics, resolve_backend
 from mjx_envs.tasks.common import compose_pose, grasped, relative_pose, site_pose_fn, yaw_quat
 
@@ -199,11 +204,17 @@ class PandaTask(Env):
     metrics.update({name: jnp.zeros(()) for name in flags})
     metrics["physics_unstable"] = jnp.zeros(())
     metrics["physics_overflow"] = jnp.zeros(())
+    metrics["invalid_action"] = jnp.zeros(())
     zero = jnp.zeros(())
     return State(data, self.observation(data, info), zero, zero, zero, metrics, info)
 
   def step(self, state: State, action: jax.Array) -> State:
-    ctrl = self.controls(jnp.clip(action, -1.0, 1.0))
+    check_action(action, self.action_size)
+    # A NaN action (a diverged policy) is simulated as 0 and ends the episode, flagged
+    # `invalid_action`, with reward 0: the same on every backend (MJX would carry NaN into the state,
+    # MuJoCo's C engine would zero every control and go on).
+    nan_action = jnp.any(jnp.isnan(action))
+    ctrl = self.controls(jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0))
     data = self.physics.step(state.data, ctrl)
     info = dict(state.info, step=state.info["step"] + 1)
     data, info = self.grasp_stage(state.data, data, info)
@@ -211,13 +222,14 @@ class PandaTask(Env):
     reward = sum(self._reward_scales.get(k, 1.0) * v for k, v in terms.items())
     unstable = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
     overflow = self.physics.overflow(data)  # contacts were dropped: the transition is not the model's
-    invalid = unstable | overflow
+    invalid = unstable | overflow | nan_action
     success = flags["success"]
     terminated = success | flags.get("failure", False) | invalid
     truncated = (info["step"] >= self.config.episode_length) & ~terminated
     metrics = {k: v.astype(jnp.float32) for k, v in {**terms, **flags}.items()}
     metrics["physics_unstable"] = unstable.astype(jnp.float32)
     metrics["physics_overflow"] = overflow.astype(jnp.float32)
+    metrics["invalid_action"] = nan_action.astype(jnp.float32)
     obs = jnp.nan_to_num(self.observation(data, info), nan=0.0, posinf=0.0, neginf=0.0)
     return state.replace(
         data=data,

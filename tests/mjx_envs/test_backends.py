@@ -211,3 +211,35 @@ def test_native_float32_edits_take_precedence(envs):
   a = step(state.replace(data=moved), jnp.zeros(8))
   b = step(state, jnp.zeros(8))
   assert abs(float(a.data.qpos[0]) - float(b.data.qpos[0])) > 0.3
+
+
+@pytest.mark.parametrize("backend", ["mjx", "native"])
+def test_nan_action_ends_the_episode_flagged_alike_on_every_backend(envs, jitted, backend):
+  """A NaN action entry is simulated as 0 and ends the episode flagged `invalid_action` with reward 0
+  (issue 17, item 5: it ended the episode as unstable physics on mjx, and zeroed every control on native)."""
+  reset, step = jitted[backend]
+  rng = np.random.default_rng()
+  state = reset(jax.random.key(int(rng.integers(2**31))))
+  action = rng.uniform(-1, 1, 8).astype(np.float32)
+  nan_action = action.copy()
+  nan_action[rng.integers(8)] = np.nan
+  reference = step(state, jnp.asarray(np.nan_to_num(nan_action, nan=0.0)))  # the same entry as 0
+  got = step(state, jnp.asarray(nan_action))
+  assert float(got.done) == 1.0 and float(got.truncated) == 0.0 and float(got.reward) == 0.0
+  assert float(got.metrics["invalid_action"]) == 1.0 and float(got.metrics["physics_unstable"]) == 0.0
+  np.testing.assert_array_equal(np.asarray(got.data.qpos), np.asarray(reference.data.qpos))
+  np.testing.assert_array_equal(np.asarray(got.obs), np.asarray(reference.obs))
+  assert np.all(np.isfinite(np.asarray(got.data.qpos)))
+  assert float(reference.metrics["invalid_action"]) == 0.0 and float(reference.done) == 0.0
+
+
+@pytest.mark.parametrize("backend", ["mjx", "native"])
+def test_action_of_the_wrong_shape_is_a_clear_error(envs, jitted, backend):
+  """A 7- or 9-vector is refused (issue 17, item 5: a 7th entry drove the gripper, a 9th was ignored)."""
+  reset, step = jitted[backend]
+  state = reset(jax.random.key(0))
+  for shape in ((7,), (9,), (1, 8)):
+    with pytest.raises(ValueError, match=r"action must have shape \(8,\)"):
+      step(state, jnp.zeros(shape))
+    with pytest.raises(ValueError, match=r"action must have shape \(8,\)"):
+      envs[backend].step(state, jnp.zeros(shape))

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import mjx_envs
 import ppo  # noqa: F401  (registers point_reach)
@@ -42,3 +43,11 @@ def test_batched_auto_reset_keeps_final_obs():
   np.testing.assert_allclose(state.info["final_obs"], first.obs)  # the point never moved
   assert not np.allclose(state.obs, state.info["final_obs"])  # fresh episodes after the reset
   assert np.all(state.info["step"] == 0)
+
+
+def test_action_of_the_wrong_shape_is_a_clear_error():
+  env = mjx_envs.make("point_reach")
+  state = env.reset(jax.random.PRNGKey(0))
+  for shape in ((1,), (3,), (2, 2)):
+    with pytest.raises(ValueError, match=r"action must have shape \(2,\)"):
+      jax.jit(env.step)(state, jnp.zeros(shape))
