@@ -12,6 +12,7 @@ initial state for every episode that ends (never a cached first state), keeping 
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import jax
@@ -91,7 +92,7 @@ class BatchedEnv:
   """
 
   def __init__(self, env: Env, num_envs: int, reset_slots: int | None = None):
-    if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
       raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
     self.env = env
     self.num_envs = int(num_envs)

@@ -72,7 +72,7 @@ class SweepConfig:
   first_seed: int = 0
   """The first seed."""
   total_steps: int = 2_000_000
-  """Env steps per run (rounded up to whole chunks of updates)."""
+  """Env steps per run (rounded up to whole chunks of updates, with a warning saying to what)."""
   updates_per_chunk: int = 5
   """Updates per compiled call; progress, metrics and checkpoint are written between chunks."""
   eval_episodes: int = 0

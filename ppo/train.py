@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from typing import Any, Callable
 
 import jax
@@ -163,6 +164,11 @@ def make_train(
   batch_size = num_envs * n_steps
   minibatch_size = batch_size // config.num_minibatches
   per_chunk, num_chunks = schedule(total_steps, batch_size, updates_per_chunk)
+  if per_chunk * num_chunks * batch_size != total_steps:
+    warnings.warn(
+        f"total_steps={total_steps} is rounded up to {per_chunk * num_chunks * batch_size} env steps per run: "
+        f"{num_chunks} chunk(s) of {per_chunk} update(s) of num_envs * n_steps = {batch_size} steps",
+        stacklevel=2)
   batched_env = mjx_envs.BatchedEnv(env, num_envs)
   networks = make_networks(env.action_size, config.hidden_sizes, config.activation, config.network,
                            env.image_shape, config.cnn_layers, config.cnn_features)

@@ -78,3 +78,18 @@ def test_schedule_covers_total_steps_with_equal_chunks():
     schedule(0, 100, None)
   with pytest.raises(ValueError, match="updates_per_chunk"):
     schedule(100, 100, 0)
+
+
+def test_total_steps_rounded_up_says_so(env):
+  """A total_steps that is no whole number of chunks was rounded up without a word (issue 17, item 11)."""
+  config = ppo.PPOConfig(num_envs=8, n_steps=40, num_minibatches=4)
+  with pytest.warns(UserWarning, match=r"total_steps=100 is rounded up to 320 env steps per run"):
+    trainer = ppo.make_train(env, config, total_steps=100)
+  assert trainer.total_steps == 320
+  with pytest.warns(UserWarning, match=r"total_steps=1000 is rounded up to 1280 .* 2 chunk\(s\) of 2 update"):
+    ppo.make_train(env, config, total_steps=1000, updates_per_chunk=2)
+  import warnings  # pylint: disable=import-outside-toplevel
+
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    assert ppo.make_train(env, config, total_steps=960, updates_per_chunk=3).total_steps == 960

@@ -51,3 +51,12 @@ def test_action_of_the_wrong_shape_is_a_clear_error():
   for shape in ((1,), (3,), (2, 2)):
     with pytest.raises(ValueError, match=r"action must have shape \(2,\)"):
       jax.jit(env.step)(state, jnp.zeros(shape))
+
+
+def test_batched_env_needs_an_integer_number_of_envs():
+  """BatchedEnv(env, 2.5) made 2 envs (issue 17, item 11)."""
+  env = mjx_envs.make("point_reach")
+  for bad in (2.5, 0, -1, True, "4", 4.0):
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+      mjx_envs.BatchedEnv(env, bad)
+  assert mjx_envs.BatchedEnv(env, np.int64(3)).num_envs == 3
