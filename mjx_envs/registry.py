@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
+from mjx_envs import options
 from mjx_envs.core import Env
 
 # name -> (env class, config dataclass)
@@ -29,8 +30,13 @@ def registered() -> list[str]:
 
 
 def default_config(name: str, **overrides):
-  """The config dataclass instance of task `name`, its fields replaced by `overrides` (unknown fields are
-  an error); builds nothing, so it is cheap where only a setting is wanted (e.g. the episode length)."""
+  """The config dataclass instance of task `name`, its fields replaced by `overrides`; builds nothing, so it
+  is cheap where only a setting is wanted (e.g. the episode length).
+
+  Raises:
+    ValueError: naming the option, for an unknown one, a value not of the field's type (`mjx_envs.options`:
+      `{"attach": "false"}` is not a bool), or one out of the range the config's `validate()` allows.
+  """
   config_cls = _lookup(name)[1]
   fields = {f.name for f in dataclasses.fields(config_cls)}
   unknown = sorted(set(overrides) - fields)
@@ -38,7 +44,10 @@ def default_config(name: str, **overrides):
     raise ValueError(
         f"unknown option(s) {unknown} for task {name!r}; valid options: {sorted(fields)}"
     )
-  return dataclasses.replace(config_cls(), **overrides)
+  config = dataclasses.replace(config_cls(), **options.typed(config_cls, overrides))
+  if hasattr(config, "validate"):
+    config.validate()
+  return config
 
 
 def make(name: str, **overrides) -> Env:

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 import mjx_envs
+from mjx_envs.options import require
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +35,12 @@ class PointReachConfig:
   success_bonus: float = 1.0
   """Reward added on the successful transition."""
 
+  def validate(self) -> None:
+    """Raises ValueError naming the first option out of range."""
+    require(self, "episode_length", lambda x: x >= 1, ">= 1")
+    for name in ("arena", "max_speed", "success_radius"):
+      require(self, name, lambda x: x > 0, "> 0")
+
 
 @struct.dataclass
 class PointMass:
@@ -48,6 +55,7 @@ class PointReach(mjx_envs.Env):
   """Reach a random target with a 2-D point mass; obs = [pos, target - pos] (4)."""
 
   def __init__(self, config: PointReachConfig):
+    config.validate()
     self.config = config
 
   observation_size = property(lambda self: 4)

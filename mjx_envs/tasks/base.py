@@ -39,6 +39,7 @@ The grasp stage writes `info['grasped']` ([n_cubes] bool), which every task read
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax
@@ -48,7 +49,8 @@ from mujoco import mjx
 
 from mjx_envs import camera, panda
 from mjx_envs.core import Env, State, check_action
-from mjx_envs.physics import make_physics, resolve_backend
+from mjx_envs.options import require
+from mjx_envs.physics import BACKEND_NAMES, make_physics, resolve_backend
 from mjx_envs.tasks.common import compose_pose, grasped, relative_pose, site_pose_fn, yaw_quat
 
 
@@ -102,6 +104,26 @@ class PandaTaskConfig:
   depth_far: float = 2.0
   """With obs_mode='vision': depths beyond this [m] (and rays that hit nothing) read as this."""
 
+  def validate(self) -> None:
+    """Raises ValueError naming the first option out of range (their types: `mjx_envs.options`)."""
+    positive = lambda x: x > 0
+    require(self, "episode_length", lambda x: x >= 1, ">= 1")
+    require(self, "timestep", positive, "> 0")
+    for name in ("n_substeps", "solver_iterations", "ls_iterations"):
+      require(self, name, lambda x: x >= 1, ">= 1")
+    require(self, "backend", lambda x: x in BACKEND_NAMES, f"one of {list(BACKEND_NAMES)}")
+    for name in ("contacts_per_world", "constraints_per_world"):
+      require(self, name, lambda x: x is None or x >= 1, "None (the scene's budget) or >= 1")
+    require(self, "max_worlds", lambda x: x >= 1, ">= 1")
+    require(self, "velocity_threshold", lambda x: x >= 0, ">= 0")
+    require(self, "reward_scales", lambda x: all(math.isfinite(v) for v in x.values()), "finite scales")
+    require(self, "obs_mode", lambda x: x in OBS_MODES, f"one of {OBS_MODES}")
+    require(self, "image_channels", lambda x: x and set(x) <= set(IMAGE_CHANNELS) and len(set(x)) == len(x),
+            f"distinct names from {IMAGE_CHANNELS}")
+    require(self, "image_size", lambda x: len(x) == 2 and min(x) >= 1, "(height, width), each >= 1")
+    require(self, "camera_fovy", lambda x: 0 < x < 180, "in (0, 180) degrees")
+    require(self, "depth_far", positive, "> 0")
+
 
 def contact_budget(n_cubes: int) -> tuple[int, int]:
   """(contacts, constraint rows) per world that the warp backend's buffers hold for a scene of
@@ -121,14 +143,13 @@ OBS_MODES = ("state", "vision")
 IMAGE_CHANNELS = ("rgb", "depth", "segmentation")
 
 
+
+
 class PandaTask(Env):
   """Franka Panda on a table; action in [-1, 1]^8 (7 joint velocities, 1 binary gripper)."""
 
   def __init__(self, config: PandaTaskConfig):
-    if config.episode_length < 1:
-      raise ValueError(f"episode_length must be >= 1, got {config.episode_length}")
-    if config.timestep <= 0:
-      raise ValueError(f"timestep must be > 0, got {config.timestep}")
+    config.validate()
     self.config = config
     cubes, markers = self.scene()
     self.cubes = cubes
@@ -329,19 +350,9 @@ class PandaTask(Env):
 
   # ---- the camera (obs_mode='vision') -----------------------------------------------------------
   def _setup_camera(self, config: PandaTaskConfig) -> None:
-    if config.obs_mode not in OBS_MODES:
-      raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {config.obs_mode!r}")
     self._image_shape = None
     if config.obs_mode != "vision":
       return
-    unknown = [c for c in config.image_channels if c not in IMAGE_CHANNELS]
-    if unknown or not config.image_channels or len(set(config.image_channels)) != len(config.image_channels):
-      raise ValueError(f"image_channels must be distinct names from {IMAGE_CHANNELS}, got "
-                       f"{config.image_channels}")
-    if len(config.image_size) != 2:
-      raise ValueError(f"image_size must be (height, width), got {config.image_size}")
-    if config.depth_far <= 0:
-      raise ValueError(f"depth_far must be > 0, got {config.depth_far}")
     height, width = (int(v) for v in config.image_size)
     self.camera = camera.Camera.look_at(config.camera_pos, config.camera_target,
                                         fovy=config.camera_fovy, width=width, height=height)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import mjx_envs
+import ppo  # noqa: F401  (registers point_reach)
 
 
 def test_unknown_task_name_lists_the_registered_ones():
@@ -103,3 +104,56 @@ def test_reset_each_starts_env_i_from_key_i():
   np.testing.assert_array_equal(state.info["final_obs"], state.obs)
   with pytest.raises(ValueError, match="3 keys"):
     batched.reset_each(keys[:2])
+
+
+def test_task_options_are_typed_and_range_checked():
+  """Options of the wrong type or out of range are a ValueError naming the field (issue 17, item 6:
+  {"attach": "false"} turned attach on, episode_length 2.5 and solver_iterations 0 passed,
+  episode_length "abc" and image_size 0 raised a TypeError naming no field)."""
+  rng = np.random.default_rng()
+  task = "reach_random_cube"
+  bad = {
+      "attach": ("false", r"attach must be true or false, got 'false'"),
+      "episode_length": (float(rng.integers(1, 100)) + 0.5, r"episode_length must be an integer, got \d+\.5"),
+      "solver_iterations": (0, r"solver_iterations must be >= 1, got 0"),
+      "n_substeps": (-int(rng.integers(0, 5)), r"n_substeps must be >= 1"),
+      "image_size": (0, r"image_size must be a list of 2 integers, got 0"),
+      "image_channels": ("rgb", r"image_channels must be a list of strings, got 'rgb'"),
+      "reward_scales": ({"gripper_to_cube": "2"}, r"reward_scales\['gripper_to_cube'\] must be a number"),
+      "backend": ("gpu", r"backend must be one of \["),
+      "timestep": (True, r"timestep must be a number, got True"),
+  }
+  for field, (value, message) in bad.items():
+    with pytest.raises(ValueError, match=message):
+      mjx_envs.default_config(task, **{field: value})
+    with pytest.raises(ValueError, match=message):
+      mjx_envs.make(task, **{field: value})
+  for value, message in (("abc", "episode_length must be an integer, got 'abc'"),
+                         (0, "episode_length must be >= 1, got 0")):
+    with pytest.raises(ValueError, match=message):
+      mjx_envs.default_config(task, episode_length=value)
+  with pytest.raises(ValueError, match=r"image_size\[1\] must be an integer, got 'a'"):
+    mjx_envs.default_config(task, image_size=[8, "a"])
+  with pytest.raises(ValueError, match=r"image_size must be \(height, width\), each >= 1, got \(0, 8\)"):
+    mjx_envs.default_config(task, image_size=[0, 8])
+  with pytest.raises(ValueError, match="max_speed must be > 0"):
+    mjx_envs.default_config("point_reach", max_speed=0)
+  # JSON's spellings of the right types are taken, as the field's type.
+  length = int(rng.integers(1, 100))
+  config = mjx_envs.default_config(task, attach=True, image_size=[8, 12], timestep=1, episode_length=length,
+                                   reward_scales={"gripper_to_cube": 2})
+  assert config.attach is True and config.image_size == (8, 12) and config.episode_length == length
+  assert isinstance(config.timestep, float) and config.reward_scales == {"gripper_to_cube": 2.0}
+
+
+def test_every_task_default_config_is_of_its_declared_types():
+  """The checker accepts every registered task's defaults unchanged (the annotations say what they hold)."""
+  import dataclasses  # pylint: disable=import-outside-toplevel
+
+  from mjx_envs import options
+
+  for task in mjx_envs.registered():
+    config = mjx_envs.default_config(task)
+    values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    assert options.typed(type(config), values) == values, task
+    config.validate()
