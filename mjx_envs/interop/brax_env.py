@@ -16,6 +16,10 @@ so on the JAX versions this project supports, call them inside `with brax_traine
 replacement, present only while the block runs); `wrap_for_training` says so with a clear error
 otherwise. The adapter's own code uses no removed or deprecated API.
 
+Brax's trainers also run with their default wrapping (`brax.envs.training.wrap`, no `wrap_env_fn`;
+its auto-reset returns to a cached first state). `BraxEnv.step` updates `state.metrics` with the task's
+and keeps what wrappers added (`EvalWrapper`'s `reward`).
+
 `BraxEnv.step` reports `done` for a termination only (success, failure, unstable physics), as Brax
 envs do: the time limit is the `episode_length` given to Brax, which must equal the task's. All of our state (physics and `info`) is the Brax
 `pipeline_state`, so Brax's own wrappers (whose reset restores `pipeline_state` and `obs`) also
@@ -111,8 +115,10 @@ class BraxEnv(brax_envs.Env):
   def step(self, state: brax_envs.State, action: jax.Array) -> brax_envs.State:
     stepped = self.task.step(_our_state(state, jnp.zeros_like(state.done)), action)
     terminated = stepped.done * (1.0 - stepped.truncated)
+    # Metrics updated, not replaced: Brax's wrappers add their own (EvalWrapper: `reward`), and a scan
+    # over the step needs the same keys in as out.
     return state.replace(pipeline_state=_pipeline_state(stepped), obs=stepped.obs,
-                         reward=stepped.reward, done=terminated, metrics=dict(stepped.metrics))
+                         reward=stepped.reward, done=terminated, metrics={**state.metrics, **stepped.metrics})
 
   observation_size = property(lambda self: self.task.observation_size)
   action_size = property(lambda self: self.task.action_size)
@@ -158,8 +164,8 @@ class _FreshResetTraining(brax_envs.Env):
     info = dict(state.info, steps=state.info["steps"] * keep + 1.0, truncation=stepped.truncated,
                 episode_done=stepped.done, episode_metrics=sums)
     return state.replace(pipeline_state=_pipeline_state(stepped), obs=stepped.obs,
-                         reward=stepped.reward, done=stepped.done, metrics=dict(stepped.metrics),
-                         info=info)
+                         reward=stepped.reward, done=stepped.done,
+                         metrics={**state.metrics, **stepped.metrics}, info=info)
 
 
 def wrap_for_training(env: BraxEnv, episode_length: int, action_repeat: int = 1,

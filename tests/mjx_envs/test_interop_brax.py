@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from brax import envs as brax_envs
 
+import mjx_envs
 import ppo
 from ppo.evaluate import episode_statistics
 from mjx_envs.interop.brax_env import (BraxEnv, FromBrax, brax_trainer_compat,
@@ -143,3 +144,47 @@ def test_brax_ppo_trains_our_task():
   (_, before, _), (steps, after, _) = evals
   assert steps >= 1000
   assert after > before + 2.0, evals
+
+
+def test_brax_env_step_updates_the_metrics_wrappers_added():
+  """A metric a Brax wrapper put into the state (EvalWrapper: `reward`) survives the step, and the task's
+  metrics are those of our step (issue 17, item 4: BraxEnv.step replaced state.metrics)."""
+  env = BraxEnv("point_reach", **OPTIONS)
+  rng = np.random.default_rng()
+  state = env.reset(jax.random.PRNGKey(int(rng.integers(2**31))))
+  marker = float(rng.normal())
+  state.metrics["reward"] = jnp.float32(marker)
+  state.metrics["wrapper_count"] = jnp.float32(3.0)
+  action = jnp.asarray(rng.uniform(-1, 1, 2), jnp.float32)
+  stepped = jax.jit(env.step)(state, action)
+  ours = env.task.step(mjx_envs.State(state.pipeline_state["data"], state.obs, state.reward, state.done,
+                                      jnp.zeros(()), {}, state.pipeline_state["info"]), action)
+  assert set(stepped.metrics) == set(ours.metrics) | {"reward", "wrapper_count"}
+  for key, value in ours.metrics.items():
+    np.testing.assert_allclose(stepped.metrics[key], value, rtol=1e-6, err_msg=key)
+  assert float(stepped.metrics["wrapper_count"]) == 3.0
+  assert float(stepped.metrics["reward"]) == pytest.approx(marker)  # left to the wrapper that owns it
+
+
+def test_brax_ppo_trains_our_task_with_its_default_wrapping():
+  """Brax's PPO with its own wrappers (Vmap, Episode, AutoReset; EvalWrapper in its evaluator) and no
+  wrap_env_fn: it failed inside a scan, the step dropping EvalWrapper's `reward` metric."""
+  from brax.training.agents.ppo import networks as brax_networks
+  from brax.training.agents.ppo import train as brax_ppo
+
+  env = BraxEnv("point_reach", episode_length=20)
+  evals = []
+  with brax_trainer_compat():
+    brax_ppo.train(
+        environment=env, episode_length=env.episode_length,
+        num_timesteps=640, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=10,
+        num_updates_per_batch=1, learning_rate=3e-3, num_evals=2, num_eval_envs=8,
+        seed=int(np.random.default_rng().integers(2**16)),
+        network_factory=functools.partial(brax_networks.make_ppo_networks, policy_hidden_layer_sizes=(16,),
+                                          value_hidden_layer_sizes=(16,)),
+        progress_fn=lambda step, metrics: evals.append(
+            (step, float(metrics["eval/episode_reward"]), float(metrics["eval/episode_success"]))),
+    )
+  assert len(evals) == 2 and evals[-1][0] >= 640
+  for _, reward, success in evals:
+    assert np.isfinite(reward) and 0.0 <= success <= 1.0  # an episode succeeds at most once
