@@ -11,12 +11,23 @@ Both hold the task's state on the JAX device and step it with one jitted call (`
 float32 arrays, actions float32 in [-1, 1]^action_size (the task clips them).
 
 Episode ends follow Gymnasium: `terminated` is success, failure or unstable physics; `truncated` is
-the task's time limit. `GymEnv` stops there (call `reset`); `GymVectorEnv` resets finished
-environments in the same step (`autoreset_mode` SAME_STEP, as `BatchedEnv`: fresh random initial
-states, never a cached one): the returned observation is the new episode's first, and
-`infos["final_obs"]` [num_envs, D] (valid where `infos["_final_obs"]`) holds the finished episode's
-last one. Every step's `info` carries the task's metrics (reward terms, `success`, flags) as floats,
-and `is_success` (the name Stable-Baselines3 reads) equal to `success`.
+the task's time limit. `GymEnv` stops there (call `reset`). `GymVectorEnv` resets finished
+environments itself, to fresh random initial states (never a cached one), in either of Gymnasium
+1.x's autoreset modes (`autoreset_mode`, https://farama.org/Vector-Autoreset-Mode), with the infos
+that Gymnasium's own `SyncVectorEnv` gives in that mode:
+
+* `SAME_STEP` (default, as `BatchedEnv`): a finished env's returned observation is the new episode's
+  first; `infos["final_obs"]` (an object array, the finished episode's last observation where
+  `infos["_final_obs"]`, None elsewhere) and `infos["final_info"]` (that step's info, batched, with
+  its own `_key` masks; `infos["_final_info"]` says which envs have one) hold what ended. The envs
+  that did not finish have their step's info at the top level (masked `_key`), the finished ones
+  their reset's, which is empty.
+* `NEXT_STEP`: the step that ends an episode returns its last observation and info; the next `step`
+  ignores that env's action and returns the new episode's first observation, reward 0, neither
+  terminated nor truncated, and an empty info (masks False).
+
+A step's info carries the task's metrics (reward terms, `success`, flags) as floats, and
+`is_success` (the name Stable-Baselines3 reads) equal to `success`.
 """
 
 from __future__ import annotations
@@ -97,12 +108,21 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
   Args:
     task: a registered task name or an `Env`.
     num_envs: environments stepped side by side in one jitted call.
+    autoreset_mode: `AutoresetMode.SAME_STEP` or `NEXT_STEP` (or their values "SameStep", "NextStep");
+      see the module docstring.
     **options: task config overrides (as `GymEnv`).
   """
 
-  metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
-
-  def __init__(self, task: str | mjx_envs.Env, num_envs: int, **options):
+  def __init__(self, task: str | mjx_envs.Env, num_envs: int,
+               autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, **options):
+    try:
+      mode = AutoresetMode(autoreset_mode)
+    except ValueError:
+      mode = None
+    if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+      raise ValueError(f"autoreset_mode must be AutoresetMode.SAME_STEP or NEXT_STEP (the batch always "
+                       f"resets finished envs), got {autoreset_mode!r}")
+    self.metadata = {"autoreset_mode": mode}
     self.task = resolve_task(task, options)
     self.batched = mjx_envs.BatchedEnv(self.task, num_envs)
     self.num_envs = self.batched.num_envs
@@ -111,9 +131,14 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
                                                                 num_envs)
     self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
     self._reset = jax.jit(self.batched.reset)
-    self._step = jax.jit(self.batched.step)
+    self._step = jax.jit(self.batched.step if mode == AutoresetMode.SAME_STEP else self._step_or_hold)
     self._key = None
     self._state = None
+    self._resetting = np.zeros(self.num_envs, bool)  # NEXT_STEP: envs whose next step is their reset
+
+  @property
+  def autoreset_mode(self) -> AutoresetMode:
+    return self.metadata["autoreset_mode"]
 
   def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
     """Fresh episodes in every environment (`seed` as `GymEnv.reset`; a list takes its first)."""
@@ -123,25 +148,49 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
       self._key = _seed_key(seed)
     self._key, key = jax.random.split(self._key)
     self._state = self._reset(key)
+    self._resetting[:] = False
     return np.array(self._state.obs, np.float32), {}
 
   def step(self, actions):
     """Steps every env ([num_envs, A] actions) -> (obs, reward, terminated, truncated, infos), each
-    [num_envs]; finished envs restart in the same step (see the module docstring)."""
+    [num_envs]; finished envs restart as `autoreset_mode` says (see the module docstring)."""
     if self._state is None:
       raise RuntimeError("call reset() before step()")
     actions = jnp.asarray(np.asarray(actions, np.float32).reshape(self.action_space.shape))
-    self._state = self._step(self._state, actions)
+    resetting = self._resetting.copy()
+    if self.autoreset_mode == AutoresetMode.SAME_STEP:
+      self._state = self._step(self._state, actions)
+    else:
+      self._state = self._step(self._state, actions, jnp.asarray(resetting))
     s = self._state
     obs, reward, done, truncated, final_obs, metrics = jax.device_get(
         (s.obs, s.reward, s.done, s.truncated, s.info["final_obs"], s.metrics))
     done, truncated = done > 0, truncated > 0
-    infos = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
-    infos["is_success"] = metrics["success"] > 0
-    infos.update({f"_{k}": np.ones(self.num_envs, bool) for k in list(infos)})
-    infos["final_obs"], infos["_final_obs"] = np.array(final_obs, np.float32), done
-    return (np.array(obs, np.float32), np.array(reward, np.float64), done & ~truncated,
-            truncated, infos)
+    obs, reward = np.array(obs, np.float32), np.array(reward, np.float64)
+    step_info = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
+    step_info["is_success"] = metrics["success"] > 0
+    if self.autoreset_mode == AutoresetMode.SAME_STEP:
+      infos = _masked(step_info, ~done)
+      if done.any():
+        infos["final_obs"] = np.full(self.num_envs, None, dtype=object)
+        for i in np.flatnonzero(done):
+          infos["final_obs"][i] = np.array(final_obs[i], np.float32)
+        infos["_final_obs"] = done.copy()
+        infos["final_info"], infos["_final_info"] = _masked(step_info, done), done.copy()
+      return obs, reward, done & ~truncated, truncated, infos
+    # NEXT_STEP: an ending step shows the episode's last observation; the env's next step, its reset.
+    done, truncated = done & ~resetting, truncated & ~resetting
+    obs = np.where(done[:, None], np.asarray(final_obs, np.float32), obs)
+    reward[resetting] = 0.0
+    self._resetting = done
+    return obs, reward, done & ~truncated, truncated, _masked(step_info, ~resetting)
+
+  def _step_or_hold(self, state: mjx_envs.State, actions: jax.Array, resetting: jax.Array) -> mjx_envs.State:
+    """NEXT_STEP: every env steps except those in `resetting` ([num_envs] bool), which keep their state:
+    the new episode's first, drawn when their episode ended (as SAME_STEP draws it)."""
+    stepped = self.batched.step(state, actions)
+    hold = lambda new, old: jnp.where(resetting.reshape(resetting.shape + (1,) * (new.ndim - 1)), old, new)
+    return jax.tree.map(hold, stepped, state)
 
   @property
   def state(self) -> mjx_envs.State:
@@ -149,11 +198,24 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
     return self._state
 
 
+def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+  """The batched info of the envs in `mask` as Gymnasium's `VectorEnv._add_info` builds it: every key with
+  its `_key` mask, zero where the mask is False; no keys at all when no env is in `mask`."""
+  if not mask.any():
+    return {}
+  out = {}
+  for key, value in info.items():
+    out[key] = np.where(mask, value, np.zeros((), value.dtype))
+    out[f"_{key}"] = mask.copy()
+  return out
+
+
 def first_episode_success(venv: GymVectorEnv, act, seed: int = 12345) -> dict[str, float]:
   """Success rate and mean return of `act` (obs [N, D] -> actions [N, A]) over the first episode
   of each of the `num_envs` environments from `reset(seed=seed)` (fresh initial states).
 
-  `success` is the `is_success` of an episode's last step, as `ppo.evaluate` counts it.
+  `success` is the `is_success` of an episode's last step, as `ppo.evaluate` counts it (in
+  `infos["final_info"]` under SAME_STEP autoreset, at the top level under NEXT_STEP).
   """
   obs, _ = venv.reset(seed=seed)
   running = np.ones(venv.num_envs, bool)
@@ -163,7 +225,9 @@ def first_episode_success(venv: GymVectorEnv, act, seed: int = 12345) -> dict[st
     obs, reward, terminated, truncated, infos = venv.step(act(obs))
     episode_return += running * reward
     ended = running & (terminated | truncated)
-    success[ended] = infos["is_success"][ended]
+    last = infos.get("final_info", {}) if venv.autoreset_mode == AutoresetMode.SAME_STEP else infos
+    if ended.any():
+      success[ended] = last["is_success"][ended]
     running &= ~ended
   return {"success_rate": float(success.mean()), "mean_return": float(episode_return.mean()),
           "episodes": venv.num_envs}

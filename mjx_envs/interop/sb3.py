@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
 import mjx_envs
@@ -40,6 +41,9 @@ class SB3VecEnv(VecEnv):
     if isinstance(task, GymVectorEnv):
       if num_envs is not None or options:
         raise ValueError("a GymVectorEnv comes with its num_envs and options")
+      if task.autoreset_mode != AutoresetMode.SAME_STEP:
+        raise ValueError(f"SB3 resets in the same step: give a GymVectorEnv with autoreset_mode SAME_STEP, "
+                         f"not {task.autoreset_mode}")
       self.venv = task
     else:
       if num_envs is None:
@@ -62,10 +66,12 @@ class SB3VecEnv(VecEnv):
   def step_wait(self):
     obs, reward, terminated, truncated, infos = self.venv.step(self._actions)
     done = terminated | truncated
-    metrics = {k: v for k, v in infos.items() if not k.startswith("_") and k != "final_obs"}
     env_infos: list[dict[str, Any]] = []
     for i in range(self.num_envs):
-      info = {k: v[i].item() for k, v in metrics.items()}
+      # A finished env's info is its last step's (Gymnasium's final_info), as SB3 reads is_success there.
+      step_info = infos["final_info"] if done[i] else infos
+      info = {k: v[i].item() for k, v in step_info.items()
+              if not k.startswith("_") and k not in ("final_obs", "final_info")}
       if done[i]:
         info["terminal_observation"] = infos["final_obs"][i]
         info["TimeLimit.truncated"] = bool(truncated[i])
