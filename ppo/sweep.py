@@ -15,8 +15,14 @@ and at the end:
     best_policy.msgpack  parameters + observation statistics of the run with the best final success rate
     curves.png           return and success rate against env steps, one line per configuration
 
-A killed run resumed with `resume=True` continues from its last complete chunk and gives the same
-result as an uninterrupted one (the program is deterministic, and its whole state is checkpointed).
+Before anything compiles, `out` is checked and locked for this process (`ppo.run_dir`: a file, an
+unwritable folder, a folder another process holds, or a checkpoint without `resume` is refused), and a
+checkpoint to resume must carry this run's identity record (every setting that shapes the result; the
+checkpoint stores it and its hash). A killed run resumed with `resume=True` continues from its last
+complete chunk and gives the same result as an uninterrupted one (the program is deterministic, and its
+whole state is checkpointed); its TensorBoard events are rewritten from the checkpoint's history, and
+metrics.npz, summary.json, best_policy.msgpack and curves.png are rewritten at the end (a resume of a
+finished run rewrites them from its checkpoint).
 The checkpoint holds the unpadded [C, S, ...] state, so a run may resume on another number of devices
 (then equal to the uninterrupted run within float rounding, see `ppo.sharding`).
 With several processes (`jax.distributed`), every process runs the same program on its own devices and
@@ -41,10 +47,10 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, event_log, plots, sharding
+from ppo import checkpoint, event_log, plots, run_dir, sharding
 from ppo.evaluate import run_statistics
-from ppo.config import HParams, PPOConfig, stack_hparams, validate_hparams
-from ppo.train import Trainer, make_train
+from ppo.config import HParams, PPOConfig, stack_hparams, validate_config, validate_hparams
+from ppo.train import Trainer, make_train, schedule
 
 _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
@@ -212,6 +218,8 @@ class PreparedSweep:
   cfg: SweepConfig
   grid: Grid
   task_options: dict[str, Any]
+  run_config: dict[str, Any]  # the run's identity record (`run_identity`), stored in its checkpoint
+  run: run_dir.RunDir | None  # the claimed output folder (None on processes that do not write)
   layout: sharding.RunLayout
   env: Any
   trainer: Trainer
@@ -222,31 +230,64 @@ class PreparedSweep:
 
 
 def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
-  """Validates `cfg` and compiles its training chunk and (if `cfg.eval_episodes`) its evaluation, side by
-  side in two threads, from abstract inputs; nothing runs on the device. Raises ValueError on a bad grid."""
+  """Validates `cfg`, claims its output folder (`ppo.run_dir.claim`, before anything compiles: it holds
+  the folder's lock until `run_sweep` ends) and compiles its training chunk and (if `cfg.eval_episodes`)
+  its evaluation, side by side in two threads, from abstract inputs; nothing runs on the device.
+
+  Raises:
+    ValueError: on a bad grid, task option or PPO setting, or a checkpoint that is not this run's.
+    And what `ppo.run_dir.claim` raises for an output folder that cannot be used.
+  """
   tic = time.perf_counter()
   grid = build_grid(cfg)
   task_options = _task_options(cfg)
+  run_config = run_identity(cfg, task_options)
   layout = sharding.RunLayout(sharding.run_mesh(cfg.devices), len(grid.configs) * len(grid.seeds))
   worlds = layout.padded_runs // layout.num_devices * max(cfg.ppo.num_envs, cfg.eval_episodes)
-  env, trainer, init, run_chunk = _program(
-      cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
-      layout.mesh, worlds,
-  )
-  # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
-  keys, hparams = layout.abstract(_run_inputs(grid))
-  state = layout.abstract(jax.eval_shape(init, keys, hparams))
-  evaluate = None
-  if cfg.eval_episodes > 0:
-    evaluate = sharding.parallel(
-        run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
+  run = None
+  if sharding.is_writer():
+    run = run_dir.claim(cfg.out, cfg.resume, run_config, run_config["schedule"]["num_chunks"])
+  try:
+    env, trainer, init, run_chunk = _program(
+        cfg.task, json.dumps(task_options, sort_keys=True), cfg.ppo, cfg.total_steps, cfg.updates_per_chunk,
+        layout.mesh, worlds,
     )
-  with concurrent.futures.ThreadPoolExecutor(2) as pool:
-    train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
-    eval_job = evaluate and pool.submit(lambda: evaluate.lower(state.params, state.obs_stats, keys).compile())
-    compiled, evaluate = train_job.result(), eval_job and eval_job.result()
-  return PreparedSweep(cfg, grid, task_options, layout, env, trainer, init, compiled, evaluate,
+    # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
+    keys, hparams = layout.abstract(_run_inputs(grid))
+    state = layout.abstract(jax.eval_shape(init, keys, hparams))
+    evaluate = None
+    if cfg.eval_episodes > 0:
+      evaluate = sharding.parallel(
+          run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
+      )
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+      train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
+      eval_job = evaluate and pool.submit(lambda: evaluate.lower(state.params, state.obs_stats, keys).compile())
+      compiled, evaluate = train_job.result(), eval_job and eval_job.result()
+  except BaseException:
+    if run is not None:
+      run.release()
+    raise
+  return PreparedSweep(cfg, grid, task_options, run_config, run, layout, env, trainer, init, compiled, evaluate,
                        time.perf_counter() - tic)
+
+
+def run_identity(cfg: SweepConfig, task_options: dict[str, Any]) -> dict[str, Any]:
+  """What makes a sweep's result: its settings (less how it is launched, `LAUNCH_FIELDS`), the task's whole
+  config (defaults included) and the schedule; built without compiling. A checkpoint holds it, so that a
+  resume of other settings is refused. Raises ValueError for a bad task option or PPO setting."""
+  task_config = mjx_envs.default_config(cfg.task, **task_options)
+  validate_config(cfg.ppo, task_config.episode_length)
+  steps_per_update = cfg.ppo.num_envs * cfg.ppo.rollout_length(task_config.episode_length)
+  updates_per_chunk, num_chunks = schedule(cfg.total_steps, steps_per_update, cfg.updates_per_chunk)
+  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in LAUNCH_FIELDS + ("resume",)}
+  record = {
+      "sweep": sweep,
+      "task_config": dataclasses.asdict(task_config),
+      "schedule": {"steps_per_update": steps_per_update, "updates_per_chunk": updates_per_chunk,
+                   "num_chunks": num_chunks},
+  }
+  return json.loads(json.dumps(record))  # tuples -> lists, as they read back
 
 
 def run_sweep(
@@ -268,12 +309,25 @@ def run_sweep(
     prepared = prepare_sweep(cfg)
   elif prepared.cfg != cfg:
     raise ValueError(f"prepared is the program of another sweep ({prepared.cfg.task}), not of this one ({cfg.task})")
-  grid, layout, trainer = prepared.grid, prepared.layout, prepared.trainer
+  if prepared.run is not None and prepared.run.released:
+    raise ValueError("this PreparedSweep has trained already (its output folder is released): prepare it again")
+  try:
+    return _train(prepared, progress, on_chunk)
+  finally:
+    if prepared.run is not None:
+      prepared.run.release()
+
+
+def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], None] | None) -> SweepResult:
+  cfg, grid, layout, trainer = prepared.cfg, prepared.grid, prepared.layout, prepared.trainer
   shape = (len(grid.configs), len(grid.seeds))
   writer = sharding.is_writer()
   out = pathlib.Path(cfg.out)
-  config_record = _config_record(cfg, trainer, grid, prepared.task_options, layout, prepared.env)
-  resuming = _prepare_out_dir(out, cfg, config_record, write=writer)
+  if writer:
+    resuming = prepared.run.resuming
+    checkpoint.write_json(out / "config.json", _config_record(prepared))
+  else:
+    resuming = cfg.resume and (out / run_dir.CHECKPOINT_NAME).exists()
 
   keys, run_hparams = _run_inputs(grid)
   start = time.perf_counter()
@@ -283,7 +337,7 @@ def run_sweep(
         lambda x: jax.ShapeDtypeStruct(shape + x.shape[1:], x.dtype),
         jax.eval_shape(jax.vmap(trainer.init), keys, run_hparams),
     )
-    host_state, history, chunks_done = checkpoint.load_checkpoint(out / "checkpoint.npz", template)
+    host_state, history, chunks_done = checkpoint.load_checkpoint(out / run_dir.CHECKPOINT_NAME, template)
     state = layout.shard(_runs(host_state))
   else:
     state, history, chunks_done = prepared.init(layout.shard(keys), hparams), {}, 0
@@ -295,9 +349,8 @@ def run_sweep(
   run_seconds = 0.0
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
   events = None
-  if cfg.tensorboard and writer:
-    purge = chunks_done * run_steps + 1 if resuming else None
-    events = event_log.SweepEventLog(out, grid.labels, grid.seeds, chunks_done, purge_step=purge)
+  if cfg.tensorboard and writer:  # rewritten from the history this session starts from
+    events = event_log.SweepEventLog(out, grid.labels, grid.seeds, history)
   try:
     with _Progress(progress and writer, trainer.total_steps * math.prod(shape),
                    chunks_done * run_steps * math.prod(shape)) as bar:
@@ -311,11 +364,12 @@ def run_sweep(
         metrics["charts/sps"] = np.full(metrics["charts/env_steps"].shape, run_steps / seconds, np.float32)
         history = {k: np.concatenate([history[k], v], -1) if k in history else v for k, v in metrics.items()}
         host_state = _grid_shaped(layout.gather(state), shape)
-        if writer:
-          checkpoint.save_checkpoint(out / "checkpoint.npz", host_state, history, chunk + 1)
-          checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
-        if events is not None:
+        if events is not None:  # before the checkpoint: the events never hold less than it
           events.write(metrics)
+        if writer:
+          checkpoint.save_checkpoint(out / run_dir.CHECKPOINT_NAME, host_state, history, chunk + 1,
+                                     prepared.run_config)
+          checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))
         bar.advance(run_steps * math.prod(shape), seconds, metrics)
         if on_chunk is not None:
           on_chunk(chunk + 1)
@@ -336,6 +390,7 @@ def run_sweep(
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
   if writer:
+    checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))  # also when resuming a finished run
     checkpoint.write_json(out / "summary.json", summary)
     _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared.env,
                       prepared.task_options)
@@ -417,14 +472,16 @@ def physics_record(env: Any) -> dict[str, Any]:
   return {f: getattr(config, f) for f in fields if hasattr(config, f)}
 
 
-def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options: dict,
-                   layout: sharding.RunLayout, env: Any) -> dict[str, Any]:
+def _config_record(prepared: PreparedSweep) -> dict[str, Any]:
+  cfg, trainer, grid, layout = prepared.cfg, prepared.trainer, prepared.grid, prepared.layout
   sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
   sweep["out"] = str(cfg.out)
   return {
       "sweep": json.loads(json.dumps(sweep)),  # tuples -> lists, as they read back
-      "task_options": task_options,
-      "physics": physics_record(env),
+      "task_options": prepared.task_options,
+      "task_config": prepared.run_config["task_config"],
+      "run_hash": checkpoint.config_hash(prepared.run_config),
+      "physics": physics_record(prepared.env),
       "schedule": {
           "n_steps": trainer.n_steps,
           "steps_per_update": trainer.steps_per_update,
@@ -442,22 +499,6 @@ def _config_record(cfg: SweepConfig, trainer: Trainer, grid: Grid, task_options:
           "padded_runs": layout.padded_runs,
       },
   }
-
-
-def _prepare_out_dir(out: pathlib.Path, cfg: SweepConfig, record: dict[str, Any], write: bool) -> bool:
-  """Checks `out` against `cfg.resume` and (if `write`) writes config.json; True if a checkpoint is to be
-  resumed."""
-  has_checkpoint = (out / "checkpoint.npz").exists()
-  if has_checkpoint and not cfg.resume:
-    raise FileExistsError(f"{out} already holds a run: pass --resume to continue it, or choose another --out")
-  if has_checkpoint:
-    stored = json.loads((out / "config.json").read_text())["sweep"]
-    changed = sorted(k for k in record["sweep"] if k not in LAUNCH_FIELDS and stored.get(k) != record["sweep"][k])
-    if changed:
-      raise ValueError(f"--resume with settings that differ from the run in {out}: {changed}")
-  if write:
-    checkpoint.write_json(out / "config.json", record)
-  return has_checkpoint
 
 
 def _with_axes(history: dict[str, np.ndarray], grid: Grid) -> dict[str, np.ndarray]:

@@ -7,19 +7,22 @@ Writes config.json, metrics.npz, summary.json, best_policy.msgpack and curves.pn
 `ppo.sweep`); --resume continues a killed run from its last chunk, on any number of devices. The runs
 are split over every visible device (--devices N: the first N; on CPU, N host devices). On several
 hosts, start the same command with --distributed on every host (README: multi-device and multi-host
-sweeps); process 0 writes the files.
+sweeps); process 0 writes the files. Ctrl-C ends it at once (even mid-compile), keeping every chunk
+finished so far, and prints the exact command that resumes it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from typing import Annotated
 
 import tyro
 
 import mjx_envs
 import ppo
+from ppo import interrupt
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,7 +55,11 @@ def main() -> None:
 
   if launch.distributed:
     jax.distributed.initialize(launch.coordinator_address, launch.num_processes, launch.process_id)
-  result = ppo.run_sweep(cfg)
+  hosts = " (on every host)" if launch.distributed else ""
+  result = interrupt.run_interruptibly(
+      lambda: ppo.run_sweep(cfg),
+      lambda: f"Interrupted: {cfg.out} keeps every chunk finished so far. Resume it with{hosts}:\n"
+              f"  {interrupt.resume_command(sys.argv)}")
   if jax.process_index() == 0:
     print(f"compile {result.compile_seconds:.1f} s, train {result.run_seconds:.1f} s on "
           f"{cfg.devices or jax.device_count()} device(s) -> {cfg.out}")

@@ -1,7 +1,9 @@
-"""The entry points: typed CLIs with --help, and (slow) a real kill -9 of the sweep CLI, then --resume."""
+"""The entry points: typed CLIs with --help, Ctrl-C of the sweep CLI (while training, and mid-compile), and
+(slow) a real kill -9 of the sweep CLI, then --resume."""
 
 import os
 import pathlib
+import shlex
 import signal
 import subprocess
 import sys
@@ -59,3 +61,76 @@ def test_sweep_cli_killed_with_sigkill_resumes(tmp_path):
     for key in straight.files:
       if key not in ("charts/sps", "label"):
         np.testing.assert_allclose(resumed[key], straight[key], atol=1e-6, rtol=0, err_msg=key)
+
+
+def _interrupt_message(stderr: str, out: pathlib.Path, args: list[str]) -> None:
+  """Ctrl-C's exit: no traceback, and the exact command that resumes the run."""
+  assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr[-3000:]
+  assert f"Interrupted: {out} keeps every chunk finished so far. Resume it with:" in stderr, stderr[-3000:]
+  command = stderr.strip().splitlines()[-1].strip()
+  assert command == shlex.join(["python", *args, "--resume"]), command
+
+
+POINT_REACH = ["--task", "point_reach", "--seeds", "1", "--num-envs", "4", "--n-steps", "20", "--num-minibatches",
+               "2", "--n-epochs", "1", "--total-steps", str(4 * 20 * 12), "--updates-per-chunk", "1",
+               "--task-options", '{"episode_length": 10}']
+PANDA_MJX = ["--task", "reach_random_cube", "--seeds", "1", "--num-envs", "2", "--n-steps", "4", "--num-minibatches",
+             "1", "--n-epochs", "1", "--total-steps", "8", "--task-options", '{"episode_length": 4, "backend": "mjx"}']
+
+
+@pytest.mark.parametrize("task_args", [POINT_REACH, pytest.param(PANDA_MJX, marks=pytest.mark.slow)],
+                         ids=["point_reach", "panda_mjx"])
+def test_ctrl_c_during_the_compile_exits_at_once_with_the_resume_command(tmp_path, task_args):
+  """Issue 17, item 9: Ctrl-C printed a JAX traceback and no --resume hint, and during a compile it waited
+  for the compile. Sent while XLA compiles the training chunk (seconds for point_reach, minutes for a Panda
+  task on mjx): exit status 130 within seconds, the compile not finished, no traceback, the exact resume
+  command."""
+  out = tmp_path / "run"
+  args = ["scripts/sweep.py", *task_args, "--out", str(out)]
+  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=dict(ENV, JAX_LOG_COMPILES="1"),
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+  lines = []
+  for line in proc.stderr:  # JAX logs each program's stages; XLA's compile of run_chunk follows this line
+    lines.append(line)
+    if "MLIR module conversion jit(run_chunk)" in line:
+      break
+  else:
+    pytest.fail("no compile of run_chunk logged: " + "".join(lines[-20:]))
+  tic = time.monotonic()
+  proc.send_signal(signal.SIGINT)
+  try:
+    proc.wait(timeout=60)
+  except subprocess.TimeoutExpired:
+    proc.kill()
+    pytest.fail("Ctrl-C waited for the compile")
+  seconds = time.monotonic() - tic
+  rest = proc.stderr.read()
+  assert proc.returncode == 130, rest[-3000:]
+  assert seconds < 15, seconds
+  assert "Finished XLA compilation of jit(run_chunk)" not in rest  # it did not wait for the compile
+  _interrupt_message(rest, out, args)
+  assert not (out / "checkpoint.npz").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_training_keeps_the_chunks_and_its_resume_command_completes(tmp_path):
+  """Interrupted after a chunk: exit status 130, no traceback, the resume command, which completes the run."""
+  out = tmp_path / "run"
+  args = ["scripts/sweep.py", *POINT_REACH, "--no-tensorboard", "--out", str(out)]
+  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+  deadline = time.monotonic() + 600
+  while not (out / "metrics.npz").exists():
+    assert proc.poll() is None and time.monotonic() < deadline, "ended or hung before its first chunk"
+    time.sleep(0.01)
+  proc.send_signal(signal.SIGINT)
+  _, stderr = proc.communicate(timeout=60)
+  assert proc.returncode == 130, stderr[-3000:]
+  _interrupt_message(stderr, out, args)
+  assert not (out / "summary.json").exists()
+  command = shlex.split(stderr.strip().splitlines()[-1])
+  resumed = _cli(*command[1:], timeout=600)
+  assert resumed.returncode == 0, resumed.stderr[-3000:]
+  with np.load(out / "metrics.npz") as m:
+    np.testing.assert_array_equal(m["charts/env_steps"][0, 0], 80 * np.arange(1, 13))
+  assert (out / "summary.json").exists()
