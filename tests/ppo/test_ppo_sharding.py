@@ -214,8 +214,9 @@ def test_panda_sweep_on_four_host_devices_equals_one_device(tmp_path):
   for name in ("metrics.npz", "checkpoint.npz"):
     with np.load(tmp_path / "4" / name) as got, np.load(tmp_path / "1" / name) as want:
       for key in want.files:
-        if "sps" not in key:
-          np.testing.assert_allclose(got[key], want[key], rtol=1e-4, atol=1e-5, err_msg=f"{name} {key}")
+        if "sps" in key or want[key].dtype.kind in "US":  # throughput; labels and the run record
+          continue
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-4, atol=1e-5, err_msg=f"{name} {key}")
 
 
 def test_more_devices_than_visible_is_a_clear_error(tmp_path):
