@@ -81,30 +81,35 @@ def waypoint_action(
 class PickAndCarry:
   """Approach a cube from above, grasp it, lift it, and carry it to `carry_to` (a script).
 
-  Phases by control step: above (hover 0.1 m over the cube), descend, close, lift and carry.
+  Phases by control step: above (hover 0.1 m over the cube), descend, close, (optionally) lift straight
+  up for `lift_steps`, then lift and carry. The hand is turned by `yaw_offset` from the cube's yaw
+  (pi/2: the pads close on the cube's local +-x faces instead of +-y).
   """
 
   def __init__(self, model: mujoco.MjModel, carry_to: np.ndarray, lift: float = 0.1,
-               steps=(14, 12, 6)):
+               steps=(14, 12, 6), yaw_offset: float = 0.0, lift_steps: int = 0):
     self.controller = CartesianController(model)
     self.carry_to = np.asarray(carry_to, float)
     self.lift = lift
-    self.steps = steps
+    self.steps = tuple(steps) + (lift_steps,)
+    self.yaw_offset = yaw_offset
     self.t = 0
     self.cube = None
 
   def __call__(self, qpos: np.ndarray, cube_pos: np.ndarray, cube_yaw: float = 0.0) -> np.ndarray:
-    above, descend, close = np.cumsum(self.steps)
+    above, descend, close, lift = np.cumsum(self.steps)
     if self.cube is None:
       self.cube = np.asarray(cube_pos, float).copy()
     t, self.t = self.t, self.t + 1
-    yaw = cube_yaw
+    yaw = cube_yaw + self.yaw_offset
     if t < above:
       return waypoint_action(self.controller, qpos, self.cube + [0, 0, self.lift], False, yaw)
     if t < descend:
       return waypoint_action(self.controller, qpos, self.cube + [0, 0, 0.005], False, yaw)
     if t < close:
       return waypoint_action(self.controller, qpos, self.cube + [0, 0, 0.005], True, yaw)
+    if t < lift:  # straight up first: the held cube sweeps past nothing at table height
+      return waypoint_action(self.controller, qpos, self.cube + [0, 0, self.lift], True, yaw)
     target = np.array([self.carry_to[0], self.carry_to[1], self.cube[2] + self.lift])
     return waypoint_action(self.controller, qpos, target, True, yaw)
 
@@ -155,19 +160,54 @@ class GraspAndExtract(PickAndCarry):
   """Grasp a cube and carry it out of a zone (a script for the extraction tasks).
 
   `PickAndCarry` to the point `margin` beyond the zone's edge in `direction` (x, y) from the zone
-  centre, with the hand turned by `yaw_offset` from the cube's yaw (pi/2: the pads close on the
-  cube's local +-x faces instead of +-y).
+  centre, with the hand turned by `yaw_offset` from the cube's yaw.
   """
 
   def __init__(self, model: mujoco.MjModel, zone_center, zone_radius: float, direction=(0.0, 1.0),
                margin: float = 0.08, yaw_offset: float = 0.0, lift: float = 0.1, steps=(14, 12, 6)):
     u = np.asarray(direction, float) / np.linalg.norm(direction)
     carry_to = np.asarray(zone_center, float)[:2] + u * (zone_radius + margin)
-    super().__init__(model, carry_to, lift=lift, steps=steps)
-    self.yaw_offset = yaw_offset
+    super().__init__(model, carry_to, lift=lift, steps=steps, yaw_offset=yaw_offset)
 
-  def __call__(self, qpos: np.ndarray, cube_pos: np.ndarray, cube_yaw: float = 0.0) -> np.ndarray:
-    return super().__call__(qpos, cube_pos, cube_yaw + self.yaw_offset)
+
+# Distance [m] from the TCP axis to the outer face of an open finger's pad (0.04 m opening + the pad).
+_OPEN_FINGER_REACH = 0.053
+
+
+def clear_direction(start: np.ndarray, obstacles: np.ndarray, length: float = 0.2,
+                    n_directions: int = 32) -> np.ndarray:
+  """The unit (x, y) direction from `start` [2] whose straight path of `length` [m] passes farthest
+  from every obstacle centre in `obstacles` [n, 2] (the widest way out of a formation)."""
+  angles = np.linspace(-np.pi, np.pi, n_directions, endpoint=False)
+  directions = np.stack([np.cos(angles), np.sin(angles)], -1)  # [K, 2]
+  rel = np.asarray(obstacles, float)[None] - np.asarray(start, float)[:2]  # [1, n, 2]
+  along = np.clip((rel * directions[:, None]).sum(-1), 0.0, length)  # [K, n]
+  gap = np.linalg.norm(rel - along[..., None] * directions[:, None], axis=-1).min(-1)
+  return directions[int(np.argmax(gap))]
+
+
+def finger_clear_yaw_offset(cube_xy: np.ndarray, cube_yaw_: float, obstacles: np.ndarray) -> float:
+  """0 or pi/2: the hand yaw offset from the cube's yaw that leaves the open fingers (which close along
+  the hand's y axis) farthest from the obstacle centres [n, 2]."""
+  if len(obstacles) == 0:
+    return 0.0
+
+  def clearance(offset):
+    yaw = cube_yaw_ + offset
+    side = _OPEN_FINGER_REACH * np.array([-np.sin(yaw), np.cos(yaw)])
+    fingers = np.stack([cube_xy + side, cube_xy - side])
+    return np.linalg.norm(fingers[:, None] - np.asarray(obstacles)[None], axis=-1).min()
+
+  return max((0.0, np.pi / 2), key=clearance)
+
+
+def free_spot(obstacles: np.ndarray, low, high, margin: float = 0.05, resolution: float = 0.01) -> np.ndarray:
+  """The (x, y) point of the box [low + margin, high - margin] farthest from every obstacle centre."""
+  low, high = np.asarray(low, float) + margin, np.asarray(high, float) - margin
+  xs, ys = np.arange(low[0], high[0] + 1e-9, resolution), np.arange(low[1], high[1] + 1e-9, resolution)
+  grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+  distance = np.linalg.norm(grid[:, None] - np.asarray(obstacles)[None], axis=-1).min(-1)
+  return grid[int(np.argmax(distance))]
 
 
 def cube_yaw(quat: np.ndarray) -> float:
@@ -181,12 +221,17 @@ def task_policy(env) -> Callable[..., np.ndarray]:
 
   Grasp extraction and extraction with improved grasping: `GraspAndExtract` out of the zone
   (the hand turned by 90 degrees where the one grasp-area pair is on the cube's +-x faces); slide
-  cube to target: `SlideToTarget`. Reads the unbatched `State`'s qpos and cube 0's pose.
+  cube to target: `SlideToTarget`; extraction with distractors: `GraspAndExtract` of the target along
+  the straight way out that passes farthest from every distractor (`clear_direction`), the hand turned
+  where that leaves the open fingers more room (`finger_clear_yaw_offset`); object isolation: the
+  target grasped the same way and carried (lifted over the others) to the point of the work area
+  farthest from every distractor (`free_spot`), which isolates it. Reads the unbatched `State`'s qpos,
+  cube poses and info.
 
   Raises:
     ValueError: for a task with no script here.
   """
-  from mjx_envs.tasks import extraction, slide  # pylint: disable=import-outside-toplevel
+  from mjx_envs.tasks import distractors, extraction, isolation, slide  # pylint: disable=import-outside-toplevel
 
   script = None
 
@@ -206,9 +251,29 @@ def task_policy(env) -> Callable[..., np.ndarray]:
       return script(*cube(state))
 
     return act
+  if isinstance(env, (distractors.ExtractionWithDistractors, isolation.ObjectIsolation)):
+
+    def act(state):
+      nonlocal script
+      if script is None:
+        _, target, yaw = cube(state)
+        others = np.asarray(env.distractor_positions(state.data))[:, :2]
+        offset = finger_clear_yaw_offset(target[:2], yaw, others)
+        if isinstance(env, isolation.ObjectIsolation):
+          c = env.config
+          spot = free_spot(others, c.work_area_low, c.work_area_high)
+          script = PickAndCarry(env.model, spot, yaw_offset=offset, lift_steps=8)
+        else:
+          center = np.asarray(state.info["zone_center"])
+          script = GraspAndExtract(env.model, center, env.config.zone_radius,
+                                   direction=clear_direction(target[:2], others), yaw_offset=offset)
+      return script(*cube(state))
+
+    return act
   if isinstance(env, slide.SlideCubeToTarget):
     pusher = SlideToTarget(env.model, target=np.asarray(env.config.target_center))
     return lambda state: pusher(*cube(state)[:2])
   raise ValueError(
       f"no scripted policy for {type(env).__name__}: scripts exist for grasp_extraction, "
-      "extraction_grasp_areas_1pair/2pairs and slide_cube_to_target")
+      "extraction_grasp_areas_1pair/2pairs, the extraction_distractors tasks, object_isolation and "
+      "slide_cube_to_target")

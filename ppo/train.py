@@ -50,6 +50,8 @@ class TrainState:
     env_state: the batched environments' state, leaves [num_envs, ...].
     episode_return: [num_envs] return so far of each env's current episode.
     episode_length: [num_envs] steps so far of each env's current episode.
+    episode_metrics: {name: [num_envs]} sum so far over each env's current episode of every entry of
+      the task's `State.metrics` (unscaled reward terms and flags), logged as `episode/<name>`.
     rng: PRNG key of the run.
     update: [] int32, updates done.
   """
@@ -60,6 +62,7 @@ class TrainState:
   env_state: mjx_envs.State
   episode_return: jax.Array
   episode_length: jax.Array
+  episode_metrics: dict[str, jax.Array]
   rng: jax.Array
   update: jax.Array
 
@@ -193,6 +196,7 @@ def make_train(
         env_state=env_state,
         episode_return=zeros,
         episode_length=zeros,
+        episode_metrics={k: zeros for k in env_state.metrics},
         rng=rng,
         update=jnp.zeros((), jnp.int32),
     )
@@ -201,7 +205,7 @@ def make_train(
     """`n_steps` steps of every env under the current policy -> (state, Rollout, episode sums)."""
 
     def step(carry, step_key):
-      env_state, obs_stats, episode_return, episode_length, sums = carry
+      env_state, obs_stats, episode_return, episode_length, episode_metrics, sums = carry
       obs = normalize_obs(obs_stats, env_state.obs)
       mean, log_std = networks.policy(state.params, obs)
       action, log_prob = sample_action(step_key, mean, log_std)
@@ -213,6 +217,7 @@ def make_train(
 
       episode_return = episode_return + next_state.reward
       episode_length = episode_length + 1.0
+      episode_metrics = {k: v + next_state.metrics[k] for k, v in episode_metrics.items()}
       done = next_state.done
       sums = {
           "episodes": sums["episodes"] + done.sum(),
@@ -222,8 +227,11 @@ def make_train(
           # Transitions whose contacts overflowed the physics' buffers (warp backend): reported, and the
           # sweep stops on them (ppo.sweep.check_physics).
           "overflow": sums["overflow"] + next_state.metrics.get("physics_overflow", jnp.zeros(done.shape)).sum(),
+          "terms": {k: sums["terms"][k] + (done * v).sum() for k, v in episode_metrics.items()},
       }
-      carry = (next_state, obs_stats, episode_return * (1 - done), episode_length * (1 - done), sums)
+      episode_metrics = {k: v * (1 - done) for k, v in episode_metrics.items()}
+      carry = (next_state, obs_stats, episode_return * (1 - done), episode_length * (1 - done),
+               episode_metrics, sums)
       transition = Rollout(
           obs, action, log_prob, next_state.reward, done, next_state.truncated,
           networks.value(state.params, obs), networks.value(state.params, next_obs),
@@ -231,14 +239,17 @@ def make_train(
       return carry, transition
 
     sums = {k: jnp.zeros(()) for k in ("episodes", "return", "length", "success", "overflow")}
-    carry = (state.env_state, state.obs_stats, state.episode_return, state.episode_length, sums)
+    sums["terms"] = {k: jnp.zeros(()) for k in state.episode_metrics}
+    carry = (state.env_state, state.obs_stats, state.episode_return, state.episode_length,
+             state.episode_metrics, sums)
     carry, rollout = jax.lax.scan(step, carry, jax.random.split(key, n_steps))
-    env_state, obs_stats, episode_return, episode_length, sums = carry
+    env_state, obs_stats, episode_return, episode_length, episode_metrics, sums = carry
     state = state.replace(
         env_state=env_state,
         obs_stats=obs_stats,
         episode_return=episode_return,
         episode_length=episode_length,
+        episode_metrics=episode_metrics,
     )
     return state, rollout, sums
 
@@ -294,6 +305,11 @@ def make_train(
     metrics = {k: v.mean() for k, v in metrics.items()}  # over every epoch and minibatch
     residual_var = jnp.var(returns - values)
     metrics["losses/explained_variance"] = 1.0 - residual_var / jnp.var(returns)
+    # The scale of what the critic regresses on (rewards x reward_scale, before any normalisation).
+    metrics["values/target_mean"] = returns.mean()
+    metrics["values/target_std"] = returns.std()
+    metrics["values/target_max"] = returns.max()
+    metrics["values/prediction_mean"] = values.mean()
     return state.replace(params=params, opt_state=opt_state), metrics
 
   def update(state: TrainState, hparams: HParams) -> tuple[TrainState, Metrics]:
@@ -313,6 +329,8 @@ def make_train(
         "charts/action_std": jnp.exp(state.params.log_std).mean(),  # SB3: train/std
         "charts/physics_overflow": sums["overflow"],
     })
+    # Per finished episode: the sum of every task metric (unscaled reward terms; steps a flag held).
+    metrics.update({f"episode/{k}": per_episode(v) for k, v in sums["terms"].items()})
     return state, metrics
 
   def run_updates(state: TrainState, hparams: HParams, length: int):
