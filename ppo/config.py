@@ -52,6 +52,14 @@ class PPOConfig:
   """Running mean/variance observation normalisation inside the program (SB3: VecNormalize(norm_obs))."""
   normalize_advantage: bool = True
   """Normalise advantages per minibatch (SB3: normalize_advantage)."""
+  normalize_returns: bool = False
+  """Divide rewards (after `reward_scale`) by the running standard deviation of each env's discounted
+  return (SB3: VecNormalize(norm_reward=True), without its +-10 reward clip; see
+  ppo.normalization.scale_rewards). Episode returns are still reported unscaled."""
+  normalize_values: bool = False
+  """Value-target normalisation: the critic predicts the GAE returns standardised by their running mean
+  and variance (merged every update), and its output is unstandardised for GAE (as ValueNorm of
+  Yu et al. 2022's MAPPO; PopArt without the output rescaling)."""
 
   def rollout_length(self, episode_length: int) -> int:
     """`n_steps`, or its default of five episodes."""

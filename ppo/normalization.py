@@ -1,4 +1,5 @@
-"""Running observation normalisation (SB3's VecNormalize(norm_obs=True, norm_reward=False)).
+"""Running normalisation of observations (SB3's VecNormalize(norm_obs=True)), of rewards by the running
+spread of the discounted return (VecNormalize(norm_reward=True)) and of value targets.
 
 Statistics are merged batch by batch with the parallel algorithm of Chan, Golub & LeVeque (1979), the
 batched form of Welford's update, so that they live inside the jitted training program and are saved with
@@ -60,3 +61,37 @@ def normalize(stats: RunningStats, obs: jax.Array) -> jax.Array:
   if obs.shape[-1] == size:
     return normalized
   return jnp.concatenate([normalized, obs[..., size:]], axis=-1)
+
+
+# ---- rewards and value targets -------------------------------------------------------------------
+def scale_rewards(stats: RunningStats, discounted: jax.Array, reward: jax.Array, done: jax.Array,
+                  gamma: jax.Array) -> tuple[RunningStats, jax.Array, jax.Array]:
+  """Running return scaling, SB3's VecNormalize(norm_reward=True) step without its reward clip.
+
+  Each env keeps a discounted sum of its rewards; the moments of those sums are merged every step, and
+  the reward is divided by their standard deviation (not centred, so its sign is kept). SB3 then clips
+  the result to +-10 (`clip_reward`); that is left out here, because it would cut a success bonus many
+  times the return's spread down to the size of the shaping terms.
+
+  Args:
+    stats: running moments of the discounted returns (size 1).
+    discounted: [B] each env's discounted reward sum before this step.
+    reward: [B] this step's rewards; done: [B] the step ended the episode; gamma: [] discount.
+
+  Returns:
+    (updated stats, [B] discounted sums for the next step (0 where an episode ended), [B] scaled rewards).
+  """
+  discounted = discounted * gamma + reward
+  stats = update_stats(stats, discounted[:, None])
+  scaled = reward / jnp.sqrt(stats.var[0] + EPSILON)
+  return stats, discounted * (1.0 - done), scaled
+
+
+def standardize(stats: RunningStats, x: jax.Array) -> jax.Array:
+  """(x - mean) / sqrt(var + eps) of a scalar quantity with size-1 running moments (no clip)."""
+  return (x - stats.mean[0]) / jnp.sqrt(stats.var[0] + EPSILON)
+
+
+def unstandardize(stats: RunningStats, x: jax.Array) -> jax.Array:
+  """The inverse of `standardize`."""
+  return x * jnp.sqrt(stats.var[0] + EPSILON) + stats.mean[0]

@@ -47,7 +47,8 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, event_log, plots, run_dir, sharding
+from ppo import checkpoint, event_log, plots, run_dir, sharding, transfer
+from ppo.evaluate import load as load_policy
 from ppo.evaluate import run_statistics
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_config, validate_hparams
 from ppo.train import Trainer, make_train, schedule
@@ -97,6 +98,9 @@ class SweepConfig:
   """Also write TensorBoard event files of every run to `out`/tensorboard after every chunk."""
   task_options: str = "{}"
   """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
+  init_policy: str | None = None
+  """Start every run from this saved policy of an easier task (a best_policy.msgpack or its run
+  directory) whose observation is a prefix of this task's (ppo.transfer); None: fresh networks."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
   gamma: float = _DEFAULT.gamma
   """Discount factor."""
@@ -341,6 +345,8 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
     state = layout.shard(_runs(host_state))
   else:
     state, history, chunks_done = prepared.init(layout.shard(keys), hparams), {}, 0
+    if cfg.init_policy:
+      state = layout.shard(_warm_started(layout.gather(state), cfg, prepared))
   jax.block_until_ready(state)
   compile_seconds = prepared.compile_seconds + time.perf_counter() - start
   compiled, evaluate = prepared.run_chunk, prepared.evaluate
@@ -410,6 +416,18 @@ def check_physics(metrics: dict[str, np.ndarray], env: Any) -> None:
         f"{getattr(config, 'constraints_per_world', '?')}): raise them with --task-options, e.g. "
         "'{\"contacts_per_world\": 64, \"constraints_per_world\": 320}'; those episodes ended with "
         "metrics['physics_overflow'] = 1")
+
+
+def _warm_started(state, cfg: SweepConfig, prepared: PreparedSweep):
+  """The initial host state [R, ...] with every run's networks from `cfg.init_policy` (ppo.transfer)."""
+  path = pathlib.Path(cfg.init_policy)
+  source = load_policy(path / "best_policy.msgpack" if path.is_dir() else path)
+  env = prepared.env
+  transfer.check_compatible(source, env.observation_size, env.action_size, cfg.ppo.hidden_sizes,
+                            cfg.ppo.activation, cfg.ppo.network)
+  params, obs_stats = transfer.warm_start(state.params, state.obs_stats, source,
+                                          max_count=prepared.trainer.steps_per_update)
+  return state.replace(params=params, obs_stats=obs_stats)
 
 
 def _run_inputs(grid: Grid) -> tuple[Any, HParams]:

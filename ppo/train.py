@@ -52,6 +52,9 @@ class TrainState:
     episode_length: [num_envs] steps so far of each env's current episode.
     episode_metrics: {name: [num_envs]} sum so far over each env's current episode of every entry of
       the task's `State.metrics` (unscaled reward terms and flags), logged as `episode/<name>`.
+    return_stats: running moments of the discounted returns (`normalize_returns`; size 1).
+    discounted_return: [num_envs] each env's discounted reward sum so far (`normalize_returns`).
+    value_stats: running moments of the value targets (`normalize_values`; size 1).
     rng: PRNG key of the run.
     update: [] int32, updates done.
   """
@@ -63,6 +66,9 @@ class TrainState:
   episode_return: jax.Array
   episode_length: jax.Array
   episode_metrics: dict[str, jax.Array]
+  return_stats: normalization.RunningStats
+  discounted_return: jax.Array
+  value_stats: normalization.RunningStats
   rng: jax.Array
   update: jax.Array
 
@@ -75,7 +81,8 @@ class Rollout:
     obs: [T, B, D] s_t.
     action: [T, B, A] raw Gaussian sample u_t (the env received clip(u_t, -1, 1)).
     log_prob: [T, B] log pi_old(u_t | s_t).
-    reward: [T, B].
+    reward: [T, B] the reward learnt from: the env's reward x `reward_scale`, divided by the running
+      return spread when `normalize_returns`.
     done: [T, B] episode ended with this transition.
     truncated: [T, B] it ended by the time limit alone.
     value: [T, B] V_old(s_t).
@@ -182,6 +189,12 @@ def make_train(
   else:
     update_obs_stats, normalize_obs = (lambda stats, obs: stats), (lambda stats, obs: obs)
 
+  def value_of(params: PolicyParams, value_stats: normalization.RunningStats, obs: jax.Array) -> jax.Array:
+    """V(s) in the units of the (scaled) rewards: the critic's output, unstandardised under
+    `normalize_values`."""
+    value = networks.value(params, obs)
+    return normalization.unstandardize(value_stats, value) if config.normalize_values else value
+
   def init(key: jax.Array, hparams: HParams) -> TrainState:
     hparams = as_traced(hparams)
     params_key, env_key, rng = jax.random.split(key, 3)
@@ -197,15 +210,18 @@ def make_train(
         episode_return=zeros,
         episode_length=zeros,
         episode_metrics={k: zeros for k in env_state.metrics},
+        return_stats=normalization.init_stats(1),
+        discounted_return=zeros,
+        value_stats=normalization.init_stats(1),
         rng=rng,
         update=jnp.zeros((), jnp.int32),
     )
 
-  def collect(state: TrainState, key: jax.Array):
+  def collect(state: TrainState, hparams: HParams, key: jax.Array):
     """`n_steps` steps of every env under the current policy -> (state, Rollout, episode sums)."""
 
     def step(carry, step_key):
-      env_state, obs_stats, episode_return, episode_length, episode_metrics, sums = carry
+      env_state, obs_stats, return_stats, discounted, episode_return, episode_length, episode_metrics, sums = carry
       obs = normalize_obs(obs_stats, env_state.obs)
       mean, log_std = networks.policy(state.params, obs)
       action, log_prob = sample_action(step_key, mean, log_std)
@@ -230,23 +246,29 @@ def make_train(
           "terms": {k: sums["terms"][k] + (done * v).sum() for k, v in episode_metrics.items()},
       }
       episode_metrics = {k: v * (1 - done) for k, v in episode_metrics.items()}
-      carry = (next_state, obs_stats, episode_return * (1 - done), episode_length * (1 - done),
-               episode_metrics, sums)
+      reward = next_state.reward * hparams.reward_scale
+      if config.normalize_returns:
+        return_stats, discounted, reward = normalization.scale_rewards(
+            return_stats, discounted, reward, done, hparams.gamma)
+      carry = (next_state, obs_stats, return_stats, discounted, episode_return * (1 - done),
+               episode_length * (1 - done), episode_metrics, sums)
       transition = Rollout(
-          obs, action, log_prob, next_state.reward, done, next_state.truncated,
-          networks.value(state.params, obs), networks.value(state.params, next_obs),
+          obs, action, log_prob, reward, done, next_state.truncated,
+          value_of(state.params, state.value_stats, obs), value_of(state.params, state.value_stats, next_obs),
       )
       return carry, transition
 
     sums = {k: jnp.zeros(()) for k in ("episodes", "return", "length", "success", "overflow")}
     sums["terms"] = {k: jnp.zeros(()) for k in state.episode_metrics}
-    carry = (state.env_state, state.obs_stats, state.episode_return, state.episode_length,
-             state.episode_metrics, sums)
+    carry = (state.env_state, state.obs_stats, state.return_stats, state.discounted_return,
+             state.episode_return, state.episode_length, state.episode_metrics, sums)
     carry, rollout = jax.lax.scan(step, carry, jax.random.split(key, n_steps))
-    env_state, obs_stats, episode_return, episode_length, episode_metrics, sums = carry
+    env_state, obs_stats, return_stats, discounted, episode_return, episode_length, episode_metrics, sums = carry
     state = state.replace(
         env_state=env_state,
         obs_stats=obs_stats,
+        return_stats=return_stats,
+        discounted_return=discounted,
         episode_return=episode_return,
         episode_length=episode_length,
         episode_metrics=episode_metrics,
@@ -254,6 +276,7 @@ def make_train(
     return state, rollout, sums
 
   def loss_fn(params: PolicyParams, minibatch: dict[str, jax.Array], hparams: HParams):
+    """The PPO loss of a minibatch; under `normalize_values` its values and targets are standardised."""
     mean, log_std = networks.policy(params, minibatch["obs"])
     return ppo_loss(
         log_prob=gaussian_log_prob(mean, log_std, minibatch["action"]),
@@ -272,15 +295,21 @@ def make_train(
     values, next_values = rollout.value, rollout.next_value
     terminations = rollout.done * (1.0 - rollout.truncated)
     advantages, returns = gae(
-        rollout.reward * hparams.reward_scale, values, next_values, terminations, rollout.done, hparams.gamma, hparams.gae_lambda
+        rollout.reward, values, next_values, terminations, rollout.done, hparams.gamma, hparams.gae_lambda
     )
+    value_stats = state.value_stats
+    if config.normalize_values:  # the critic learns the targets standardised with this batch merged in
+      value_stats = normalization.update_stats(value_stats, returns.reshape(-1, 1))
+      critic_space = lambda x: normalization.standardize(value_stats, x)
+    else:
+      critic_space = lambda x: x
     batch = {
         "obs": rollout.obs,
         "action": rollout.action,
         "log_prob": rollout.log_prob,
-        "value": values,
+        "value": critic_space(values),
         "advantage": advantages,
-        "returns": returns,
+        "returns": critic_space(returns),
     }
     batch = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), batch)
     optimizer = make_optimizer(hparams)
@@ -305,16 +334,17 @@ def make_train(
     metrics = {k: v.mean() for k, v in metrics.items()}  # over every epoch and minibatch
     residual_var = jnp.var(returns - values)
     metrics["losses/explained_variance"] = 1.0 - residual_var / jnp.var(returns)
-    # The scale of what the critic regresses on (rewards x reward_scale, before any normalisation).
+    # The scale of the value targets, in the units of the rewards learnt from (x reward_scale, / the
+    # return spread under normalize_returns; before normalize_values' standardisation).
     metrics["values/target_mean"] = returns.mean()
     metrics["values/target_std"] = returns.std()
     metrics["values/target_max"] = returns.max()
     metrics["values/prediction_mean"] = values.mean()
-    return state.replace(params=params, opt_state=opt_state), metrics
+    return state.replace(params=params, opt_state=opt_state, value_stats=value_stats), metrics
 
   def update(state: TrainState, hparams: HParams) -> tuple[TrainState, Metrics]:
     rng, collect_key, shuffle_key = jax.random.split(state.rng, 3)
-    state, rollout, sums = collect(state, collect_key)
+    state, rollout, sums = collect(state, hparams, collect_key)
     state, metrics = learn(state, rollout, hparams, shuffle_key)
     state = state.replace(rng=rng, update=state.update + 1)
     episodes = sums["episodes"]

@@ -51,6 +51,14 @@ class CurriculumConfig:
   """Adam step size."""
   reward_scale: float = 0.01
   """Factor on rewards before GAE (the thesis's bonuses are 500-2000)."""
+  normalize_returns: bool = False
+  """Scale rewards by the running spread of the discounted return (ppo.PPOConfig.normalize_returns)."""
+  normalize_values: bool = False
+  """Standardise the value targets (ppo.PPOConfig.normalize_values)."""
+  init_from: str = "{}"
+  """JSON object {task: source}: start that task's runs from a saved policy whose observation is a prefix
+  of the task's (ppo.transfer); source is an earlier task of --tasks (its best policy in --out) or a
+  path to a best_policy.msgpack / run directory."""
   updates_per_chunk: int = 10
   """Updates per compiled chunk (progress and checkpoint between chunks)."""
   eval_episodes: int = 1000
@@ -82,11 +90,14 @@ def _row(task, cfg, result, wall, trainer_steps, device):
   per_config = []
   for (ent, clip), runs in configs.items():
     success = np.array([r["eval_success_rate"] for r in runs])
+    train = np.array([np.nan if r["final_success_rate"] is None else r["final_success_rate"] for r in runs])
     per_config.append({
         "ent_coef": ent, "clip_range": clip,
         "eval_success_mean": float(success.mean()), "eval_success_std": float(success.std()),
         "eval_success_per_seed": success.tolist(),
-        "train_final_success_mean": float(np.nanmean([np.nan if r["final_success_rate"] is None else r["final_success_rate"] for r in runs])),
+        # training success: the stochastic policy's episodes of the last 10 % of updates (thesis figures)
+        "train_final_success_mean": float(np.nanmean(train)), "train_final_success_std": float(np.nanstd(train)),
+        "train_final_success_per_seed": [None if np.isnan(x) else float(x) for x in train],
     })
   best = max(per_config, key=lambda c: c["eval_success_mean"])
   runs = len(result.summary)
@@ -100,6 +111,7 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "num_envs_per_run": cfg.num_envs,
       "task_options": json.loads(cfg.task_options),
       "network": cfg.network,
+      "init_policy": result_init_policy(task, cfg),
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,
@@ -111,9 +123,39 @@ def _row(task, cfg, result, wall, trainer_steps, device):
   }
 
 
+def result_init_policy(task: str, cfg: CurriculumConfig) -> str | None:
+  """The source --init-from gives `task` (as written there), or None."""
+  return json.loads(cfg.init_from).get(task)
+
+
+def _init_policies(cfg: CurriculumConfig) -> dict[str, str]:
+  """{task: policy path} from --init-from, checked up front."""
+  try:
+    init_from = json.loads(cfg.init_from)
+  except json.JSONDecodeError as e:
+    raise ValueError(f"--init-from is not valid JSON ({e}): {cfg.init_from!r}") from None
+  if not isinstance(init_from, dict):
+    raise ValueError(f"--init-from must be a JSON object {{task: source}}, got {cfg.init_from!r}")
+  paths = {}
+  for task, source in init_from.items():
+    if task not in cfg.tasks:
+      raise ValueError(f"--init-from names {task!r}, which is not in --tasks {list(cfg.tasks)}")
+    if source in cfg.tasks:
+      if cfg.tasks.index(source) >= cfg.tasks.index(task):
+        raise ValueError(f"--init-from: {task!r} starts from {source!r}, which must come before it in --tasks")
+      paths[task] = str(cfg.out / source / "best_policy.msgpack")
+    elif pathlib.Path(source).exists():
+      paths[task] = str(source)
+    else:
+      raise ValueError(f"--init-from: {source!r} (for {task!r}) is neither an earlier task of --tasks nor a "
+                       "saved policy")
+  return paths
+
+
 def main(cfg: CurriculumConfig) -> None:
   if len(set(cfg.tasks)) != len(cfg.tasks):
     raise ValueError(f"--tasks names a task twice: {cfg.tasks}")
+  init_policies = _init_policies(cfg)
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
@@ -123,7 +165,7 @@ def main(cfg: CurriculumConfig) -> None:
   from ppo import checkpoint  # pylint: disable=import-outside-toplevel
 
   device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
-  sweeps = [_sweep_config(task, cfg, mjx_envs, ppo) for task in cfg.tasks]  # every task checked up front
+  sweeps = [_sweep_config(task, cfg, mjx_envs, ppo, init_policies.get(task)) for task in cfg.tasks]  # every task checked up front
   start = time.perf_counter()
   last_wall = 0.0
   # One worker compiles the next task's programs while this one trains (`ppo.prepare_sweep`).
@@ -150,6 +192,9 @@ def main(cfg: CurriculumConfig) -> None:
       row["physics"] = json.loads((pathlib.Path(sweep.out) / "config.json").read_text())["physics"]
       cfg.results.mkdir(parents=True, exist_ok=True)
       checkpoint.write_json(cfg.results / f"{task}.json", row)
+      for name, suffix in (("metrics.npz", "_metrics.npz"), ("curves.png", "_curves.png")):  # the curves
+        if (sweep.out / name).exists():
+          checkpoint.atomic_write(cfg.results / f"{task}{suffix}", lambda f, n=name: f.write((sweep.out / n).read_bytes()))
       best = row["best"]
       print(f"{task}: best ent={best['ent_coef']} clip={best['clip_range']} eval success "
             f"{best['eval_success_mean']:.2f} +- {best['eval_success_std']:.2f}; {row['env_steps_total']:,} env "
@@ -159,15 +204,17 @@ def main(cfg: CurriculumConfig) -> None:
   print(f"curriculum: {len(cfg.tasks)} tasks in {time.perf_counter() - start:.0f} s", flush=True)
 
 
-def _sweep_config(task, cfg, mjx_envs, ppo):
+def _sweep_config(task, cfg, mjx_envs, ppo, init_policy=None):
   episode_length = mjx_envs.default_config(task, **json.loads(cfg.task_options)).episode_length
   return ppo.SweepConfig(
       task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
       learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
       updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
       eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
+      init_policy=init_policy,
       ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
-                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches, network=cfg.network),
+                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches, network=cfg.network,
+                        normalize_returns=cfg.normalize_returns, normalize_values=cfg.normalize_values),
   )
 
 

@@ -3,25 +3,38 @@ zone while every yellow distractor stays inside it.
 
 The thesis pictures its formations (Figs 3.7, 4.5, 4.6) without numbers; these are this project's.
 The zone is a disc of radius 0.15 m at (0.5, 0); the green target starts at its centre (yaw 0) in
-the fixed formations. Offsets of the distractors from the target, 0.085 m apart centre to centre
-(a 3.5 cm gap between faces; the open fingers need 2.7 cm beside the cube):
+the fixed formations. Offsets of the distractors from the target (x, y) [m], from above (+x up, +y
+left), and why:
 
-  Formation A, boxed in on three sides (the two sides and the far side, corners included), open
-  toward the robot (-x): (0, +.085) (+.085, +.085) (+.085, 0) (+.085, -.085) (0, -.085). The target
-  must be led out through the open side (or lifted over the box). From above (+x up, +y left):
+  Formation A, the target surrounded, with gaps a cube fits through: four distractors at the corners
+  (+-.08, +-.08) and a fifth on the far side (+.115, 0). The thesis's formation-A agents led the
+  target "out between the distractors" (Fig. 4.5), so the gaps must let a cube pass: each side gap
+  between two corners is 11 cm (a cube is 5 cm; the hand closed on it 7.4 cm across its fingers),
+  except the far side, which the fifth distractor closes (3 cm gaps); the open fingers at either hand
+  yaw keep >= 3.7 cm from every distractor. Three ways out: toward the robot (-x) and to either side
+  (+-y), each between two distractors.
 
-        D D D        far side
-        D T D        sides
-        . . .        open (robot side)
+        . D .        far side: the fifth at +.115
+        D . D        corners at +.08
+          T
+        D . D        corners at -.08
 
-  Formation B, a wall on one side only (+y): (-.085, +.085) (0, +.085) (+.085, +.085); the target
-  is pulled out the other way (-y). From above (+x up, +y left):
+  Formation B, a wall on one side only (+y): (-.07, +.1) (0, +.1) (+.07, +.1), 2 cm apart; the target
+  is pulled out the other way (-y) (Fig. 4.6: "pulling it out in the opposing direction of distractor
+  cubes"). The wall is 5 cm from the target's face, so that the open hand at its home yaw (fingers
+  across y) descends onto the target with 2.2 cm beside the wall-side finger.
 
         D . .
         D T .
         D . .
 
-  Every distractor centre is inside the zone (the corners of A at 0.12 m from its centre).
+  The earlier layouts (kept as FORMATION_A_CLOSED and FORMATION_B_CLOSE, task option `formation`):
+  A boxed in on three sides at 0.085 m, (0, +-.085) (+.085, 0) (+.085, +-.085), open toward the robot,
+  and B's wall at 0.085 m. They left 3.5 cm between the target's and the distractors' faces, 8 mm
+  beside an open finger, and (A) no gap a cube passes through; docs/tasks.md has what PPO learnt on
+  them.
+
+  Every distractor centre is inside the zone (A's corners 0.113 m from its centre, B's wall ends 0.122 m).
 
   Randomised ("scrambled every episode"): the target and 4 distractors uniform in the disc of
   radius 0.12 m around the zone centre (every centre >= 3 cm inside the zone's edge), pairwise
@@ -47,8 +60,10 @@ from mjx_envs.tasks import common
 from mjx_envs.tasks.base import PandaTask, PandaTaskConfig, cube_pose
 from mjx_envs.tasks.extraction import extraction_terms
 
-FORMATION_A = ((0.085, -0.085), (0.085, 0.0), (0.085, 0.085), (0.0, 0.085), (0.0, -0.085))
-FORMATION_B = ((-0.085, 0.085), (0.0, 0.085), (0.085, 0.085))
+FORMATION_A = ((-0.08, -0.08), (-0.08, 0.08), (0.08, -0.08), (0.08, 0.08), (0.115, 0.0))
+FORMATION_B = ((-0.07, 0.1), (0.0, 0.1), (0.07, 0.1))
+FORMATION_A_CLOSED = ((0.085, -0.085), (0.085, 0.0), (0.085, 0.085), (0.0, 0.085), (0.0, -0.085))
+FORMATION_B_CLOSE = ((-0.085, 0.085), (0.0, 0.085), (0.085, 0.085))
 
 
 def distractor_terms(target: jax.Array, zone_center: jax.Array, radius: float,

@@ -176,15 +176,60 @@ def test_scripted_grasp_areas_success_with_good_grasp(name, compiled):
   assert metrics["grasping_pos"][:, 0].sum() >= 5  # eq. 3.18 paid while holding well
 
 
-@pytest.mark.parametrize("name,direction", [("extraction_distractors_a", (-1.0, 0.0)),
-                                            ("extraction_distractors_b", (0.0, -1.0))])
-def test_scripted_extraction_through_the_formation_gap(name, direction, compiled):
-  env, reset, step = compiled(name)
+@pytest.mark.parametrize("direction,through", [((-1.0, 0.0), True), ((0.0, 1.0), True), ((0.0, -1.0), True),
+                                               ((1.0, 0.0), False)])
+def test_formation_a_lets_the_target_out_between_the_distractors(direction, through, compiled):
+  """Carried 1.2 cm above the table (below the distractors' tops), the target leaves formation A
+  through each of its three gaps, toward the robot and to either side, with the hand at either yaw
+  (env 0 home, env 1 turned by 90 degrees), and no distractor leaves the zone; the far side is
+  closed: carried that way the target pushes a distractor out (thesis Fig. 4.5: "out between the
+  distractors")."""
+  env, reset, step = compiled("extraction_distractors_a")
   state = reset(jax.random.split(jax.random.key(0), N_ENVS))
-  policy = _extraction_policy(env, env.config.zone_radius, direction=direction)
-  _, metrics, _, _ = _run(env, step, state, [policy, do_nothing], env.episode_length)
-  assert metrics["success"][:, 0].max() == 1.0
-  assert metrics["distractor_exit"].max() == 0.0 and metrics["distractor_left"].max() == 0.0
+  r = env.config.zone_radius
+  policies = [_extraction_policy(env, r, direction=direction, lift=0.012, yaw_offset=offset)
+              for offset in (0.0, math.pi / 2)]
+  _, metrics, _, _ = _run(env, step, state, policies, env.episode_length)
+  for e in range(N_ENVS):
+    ended = np.flatnonzero(metrics["success"][:, e])
+    before = ended[0] + 1 if len(ended) else env.episode_length
+    if through:
+      assert len(ended), f"env {e}: the target never left the zone"
+      assert metrics["distractor_left"][:before, e].max() == 0.0
+      assert metrics["grasped"][ended[0], e] == 1.0
+    else:
+      assert not len(ended) and metrics["distractor_left"][:, e].max() == 1.0
+
+
+def test_formation_b_lets_the_target_out_away_from_the_wall(compiled):
+  """Carried 1.2 cm above the table away from B's wall (-y), at the hand's home yaw (the wall-side
+  finger descends 2.2 cm from the wall) and turned by 90 degrees."""
+  env, reset, step = compiled("extraction_distractors_b")
+  state = reset(jax.random.split(jax.random.key(0), N_ENVS))
+  policies = [_extraction_policy(env, env.config.zone_radius, direction=(0.0, -1.0), lift=0.012, yaw_offset=offset)
+              for offset in (0.0, math.pi / 2)]
+  _, metrics, _, _ = _run(env, step, state, policies, env.episode_length)
+  assert metrics["success"].max(axis=0).min() == 1.0
+  assert metrics["distractor_exit"].max() == 0.0
+
+
+@pytest.mark.parametrize("name", ["extraction_distractors_a", "extraction_distractors_b",
+                                  "extraction_distractors_random", "object_isolation"])
+def test_task_scripts_solve_the_distractor_tasks_and_isolation(name, compiled):
+  """`scripted.task_policy`: the target out of the zone along the widest way out of the formation
+  without a distractor leaving it, and isolation by carrying the target to the free spot of the work
+  area (two layouts each; the random tasks draw theirs from a fixed key)."""
+  env, reset, step = compiled(name)
+  state = reset(jax.random.split(jax.random.key(3), N_ENVS))
+  scripts = [scripted.task_policy(env) for _ in range(N_ENVS)]
+  policies = [lambda env, state, e: scripts[e](jax.tree.map(lambda x: x[e], state))] * N_ENVS
+  _, metrics, rewards, _ = _run(env, step, state, policies, env.episode_length)
+  first = metrics["success"].argmax(axis=0)
+  assert metrics["success"][first, range(N_ENVS)].min() == 1.0
+  for e in range(N_ENVS):
+    assert metrics.get("distractor_left", np.zeros_like(rewards))[:first[e] + 1, e].max() == 0.0
+    assert metrics.get("failure", np.zeros_like(rewards))[:first[e] + 1, e].max() == 0.0
+    assert rewards[first[e], e] > 1000
 
 
 def test_attach_holds_the_cube_in_the_hand_through_a_fast_lift(compiled):

@@ -259,18 +259,25 @@ def test_formations_are_inside_the_zone_and_separated():
     assert xy.shape == (1 + n, 2)
     np.testing.assert_allclose(xy[0], (0.5, 0.0))
     assert np.all(np.linalg.norm(xy - (0.5, 0.0), axis=1) < env.config.zone_radius)
-    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(1 + n)
-    assert d.min() >= 0.08
+    # The cubes rest at yaw 0 (axis-aligned): at least 2 cm between any two faces.
+    faces = np.abs(xy[:, None] - xy[None]).max(-1) - 2 * H + np.eye(1 + n)
+    assert faces.min() >= 0.02 - 1e-6
     assert env.observation_size == 32 + 6 + 3 * n
-  # A boxes the target in on three sides (+x, +y, -y) and leaves the robot's side (-x) open.
+  # A surrounds the target: a distractor in every quadrant and one on the far side (+x), gaps of
+  # 11 cm (> the 7.4 cm of a hand closed on a cube) between neighbouring corners.
   a = np.asarray(distractors.FORMATION_A)
-  assert a[:, 0].min() >= 0.0 and {(0.0, 0.085), (0.0, -0.085), (0.085, 0.0)} <= set(map(tuple, a))
-  # B has distractors on one side (+y) only.
-  assert np.all(np.asarray(distractors.FORMATION_B)[:, 1] > 0)
+  assert {(np.sign(x), np.sign(y)) for x, y in a if y != 0} == {(1, 1), (1, -1), (-1, 1), (-1, -1)}
+  assert (0.115, 0.0) in set(map(tuple, a))
+  corners = a[a[:, 1] != 0]
+  gaps = [np.abs(p - q).max() - 2 * H for p in corners for q in corners if np.sum(np.abs(p - q) > 1e-9) == 1]
+  assert min(gaps) >= 0.11 - 1e-9
+  # B has distractors on one side (+y) only, 5 cm from the target's face.
+  b = np.asarray(distractors.FORMATION_B)
+  assert np.all(b[:, 1] > 0) and np.allclose(b[:, 1] - 2 * H, 0.05)
 
 
 def test_distractor_penalty_fires_once_per_distractor():
-  env = env_of("extraction_distractors_b")  # distractors at (0.415, 0.085) (0.5, 0.085) (0.585, 0.085)
+  env = env_of("extraction_distractors_b")  # the cubes are placed by hand below
   start = [(0.5, 0.0, H), (0.415, 0.085, H), (0.5, 0.085, H), (0.585, 0.085, H)]
   moved = lambda **cubes: [cubes.get(f"c{i}", p) for i, p in enumerate(start)]
   target_out = (0.5, -0.16, 0.1)

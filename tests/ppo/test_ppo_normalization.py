@@ -44,3 +44,49 @@ def test_image_entries_pass_through_and_do_not_enter_the_moments():
   np.testing.assert_array_equal(out[:, 3:], np.asarray(obs)[:, 3:])  # pixels unchanged, unclipped
   expected = np.clip((np.asarray(obs)[:, :3] - data[:, :3].mean(0)) / data[:, :3].std(0), -CLIP_OBS, CLIP_OBS)
   np.testing.assert_allclose(out[:, :3], expected, rtol=1e-3, atol=1e-3)
+
+
+def _sb3_reward_scaling(rewards, dones, gamma, epsilon=1e-8):
+  """SB3 VecNormalize.step_wait's reward branch as a NumPy loop (RunningMeanStd(epsilon=1e-4), no clip):
+  returns = returns * gamma + r; ret_rms.update(returns); r / sqrt(ret_rms.var + eps); returns[done] = 0."""
+  mean, var, count = 0.0, 1.0, 1e-4
+  returns = np.zeros(rewards.shape[1])
+  out = []
+  for r, d in zip(rewards, dones):
+    returns = returns * gamma + r
+    batch_mean, batch_var, n = returns.mean(), returns.var(), len(returns)
+    delta, total = batch_mean - mean, count + n
+    mean, var = mean + delta * n / total, (var * count + batch_var * n + delta**2 * count * n / total) / total
+    count = total
+    out.append(r / np.sqrt(var + epsilon))
+    returns[d > 0] = 0.0
+  return np.stack(out), mean, var
+
+
+def test_scale_rewards_matches_sb3_vecnormalize():
+  from ppo.normalization import scale_rewards
+
+  rng = np.random.default_rng()
+  rewards = rng.normal(3.0, 5.0, size=(40, 6)) * (rng.random((40, 6)) < 0.7)
+  dones = (rng.random((40, 6)) < 0.1).astype(np.float32)
+  gamma = 0.97
+  expected, mean, var = _sb3_reward_scaling(rewards, dones, gamma)
+  stats, discounted, got = init_stats(1), jnp.zeros(6), []
+  for r, d in zip(rewards, dones):
+    stats, discounted, scaled = scale_rewards(stats, discounted, jnp.asarray(r, jnp.float32),
+                                              jnp.asarray(d), jnp.float32(gamma))
+    got.append(np.asarray(scaled))
+  np.testing.assert_allclose(np.stack(got), expected, rtol=2e-4, atol=1e-6)
+  np.testing.assert_allclose([stats.mean[0], stats.var[0]], [mean, var], rtol=2e-4)
+
+
+def test_standardize_inverts():
+  from ppo.normalization import standardize, unstandardize
+
+  rng = np.random.default_rng()
+  data = rng.normal(-40.0, 300.0, size=(500, 1))
+  stats = update_stats(init_stats(1), jnp.asarray(data, jnp.float32))
+  x = jnp.asarray(rng.normal(size=7) * 1000, jnp.float32)
+  z = standardize(stats, x)
+  np.testing.assert_allclose(z, (np.asarray(x) - data.mean()) / data.std(), rtol=1e-3)
+  np.testing.assert_allclose(unstandardize(stats, z), x, rtol=1e-5, atol=1e-2)

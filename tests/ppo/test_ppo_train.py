@@ -82,3 +82,39 @@ def test_ppo_learns_point_reach():
   policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, True, meta={})
   result = ppo.evaluate(env, policy, jax.random.PRNGKey(99), num_episodes=500)
   assert result["success_rate"] >= 0.95, result
+
+
+def test_episode_metrics_sum_each_term_over_finished_episodes(grid_run):
+  """`episode/<term>` is the per-episode sum of the task's metric: point_reach's reward is
+  progress_scale x progress + success_bonus x success_bonus, so the scaled sums rebuild the episode
+  return, and `success` (1 on the last step only) gives the success rate."""
+  _, _, _, metrics = grid_run
+  config = mjx_envs.default_config("point_reach")
+  rebuilt = (config.progress_scale * metrics["episode/progress"]
+             + config.success_bonus * metrics["episode/success_bonus"])
+  finished = np.isfinite(np.asarray(metrics["charts/episode_return"]))
+  assert finished.any()
+  np.testing.assert_allclose(np.asarray(rebuilt)[finished], np.asarray(metrics["charts/episode_return"])[finished],
+                             rtol=1e-4, atol=1e-4)
+  np.testing.assert_allclose(np.asarray(metrics["episode/success"])[finished],
+                             np.asarray(metrics["charts/success_rate"])[finished], atol=1e-6)
+
+
+@pytest.mark.parametrize("options", [{"normalize_returns": True}, {"normalize_values": True}])
+def test_normalisation_lets_the_critic_follow_rewards_a_thousand_times_larger(options):
+  """point_reach with rewards x 1000: the plain critic (output gain 1, Adam at 1e-3) explains none of
+  the value targets' variance in 60k steps, while return scaling or value-target normalisation bring
+  its explained variance above 0.9 (and with return scaling the targets near unit spread)."""
+  env = mjx_envs.make("point_reach")
+  hparams = ppo.HParams(learning_rate=1e-3, reward_scale=1000.0)
+
+  def late(config):
+    trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, num_minibatches=8, **config), total_steps=60_000)
+    _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(1), hparams)
+    return {k: float(np.nanmean(np.asarray(v)[-10:])) for k, v in metrics.items()}
+
+  plain, normalised = late({}), late(options)
+  assert plain["losses/explained_variance"] < 0.5, plain["losses/explained_variance"]
+  assert normalised["losses/explained_variance"] > 0.9, normalised["losses/explained_variance"]
+  if options.get("normalize_returns"):
+    assert 0.1 < normalised["values/target_std"] < 10.0, normalised["values/target_std"]
