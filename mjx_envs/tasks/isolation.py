@@ -21,7 +21,15 @@ Reward, unscaled terms with their default scales:
                        the record is `info['cleared']`)                                  x 500
   target_left_area     1 when the target leaves the work area (ends the episode;
                        eq. 3.21's punishment)                                             x -100
+  cleared_refund       on that failure, the number of clearing bonuses paid in the
+                       episode (`info['bonus_count']`): they are taken back              x -500
   task_complete        1 on success (eq. 3.16)                                            x 1000
+
+Why the refund: without it a policy that shoves the target clears several distractors at once and
+keeps their 500 each even when the target flies out of the work area, which cost only 100. PPO found
+that: at 190 k steps 30 % of its training episodes ended that way after three clearing bonuses
+(docs/tasks.md, the diagnosis), and its deterministic policy, which shoves hardest, succeeded in 0.34
+of its episodes against 0.64 in training. With the refund a failure nets -100, whatever it cleared.
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ def isolation_terms(
     target: jax.Array,
     distractors: jax.Array,
     cleared_before: jax.Array,
+    bonus_before: jax.Array,
     radius: float,
     area_low,
     area_high,
@@ -50,11 +59,12 @@ def isolation_terms(
 
   Args:
     tcp: [3]; target: [3]; distractors: [n, 3] centres; cleared_before: [n] bool, distractors that
-    already left the isolation radius (or started outside it).
+    already left the isolation radius (or started outside it); bonus_before: [] clearing bonuses paid
+    so far in the episode.
 
   Returns:
     (terms; flags: success, failure [] bool and `offending`, the number of distractors inside the
-     isolation radius; updated cleared record [n] bool).
+     isolation radius; updated cleared record [n] bool; updated bonus count []).
   """
   offending = jnp.linalg.norm(distractors[:, :2] - target[:2], axis=-1) <= radius
   # The nearest offending distractor; inf (a zero term) when none is left.
@@ -62,15 +72,17 @@ def isolation_terms(
   first_clear, cleared = common.first_time(~offending, cleared_before)
   in_area = common.in_box(target[:2], area_low, area_high)
   success = ~jnp.any(offending) & in_area
+  bonus = bonus_before + jnp.sum(first_clear).astype(jnp.float32)
   terms = {
       "gripper_to_offender": common.gripper_to_cube_reward(nearest),   # eq. 3.14's form
       "distractor_cleared": jnp.sum(first_clear).astype(jnp.float32),  # eq. 3.11's form
       "target_left_area": (~in_area).astype(jnp.float32),              # eq. 3.21's form
+      "cleared_refund": jnp.where(in_area, 0.0, bonus),                # the bonuses taken back
       "task_complete": success.astype(jnp.float32),                    # eq. 3.16's form
   }
   flags = {"success": success, "failure": ~in_area,
            "offending": jnp.sum(offending).astype(jnp.float32)}
-  return terms, flags, cleared
+  return terms, flags, cleared, bonus
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +113,7 @@ class IsolationConfig(PandaTaskConfig):
           "gripper_to_offender": 1.0,
           "distractor_cleared": 500.0,
           "target_left_area": -100.0,
+          "cleared_refund": -500.0,
           "task_complete": 1000.0,
       }
   )
@@ -141,7 +154,7 @@ class ObjectIsolation(PandaTask):
     yaw = jax.random.uniform(yaw_key, (n,), minval=-jnp.pi / 4, maxval=jnp.pi / 4)
     poses = jax.vmap(lambda p, a: cube_pose(p, a, h))(xy, yaw)
     started_outside = jnp.linalg.norm(distractors - target, axis=-1) > c.isolation_radius
-    return poses, {"cleared": started_outside}
+    return poses, {"cleared": started_outside, "bonus_count": jnp.zeros(())}
 
   def distractor_positions(self, data) -> jax.Array:
     return jnp.stack([self.cube_pos(data, i) for i in range(1, len(self.cubes))])
@@ -151,7 +164,7 @@ class ObjectIsolation(PandaTask):
 
   def evaluate(self, prev, data, info):
     c = self.config
-    terms, flags, cleared = isolation_terms(
+    terms, flags, cleared, bonus = isolation_terms(
         self.tcp_pos(data), self.cube_pos(data, 0), self.distractor_positions(data),
-        info["cleared"], c.isolation_radius, c.work_area_low, c.work_area_high)
-    return terms, flags, dict(info, cleared=cleared)
+        info["cleared"], info["bonus_count"], c.isolation_radius, c.work_area_low, c.work_area_high)
+    return terms, flags, dict(info, cleared=cleared, bonus_count=bonus)

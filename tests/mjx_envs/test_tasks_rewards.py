@@ -310,9 +310,9 @@ def test_isolation_terms_by_hand():
   d = jnp.array([[0.6, 0.0, H], [0.5, 0.09, H], [0.35, 0.0, H], [0.5, -0.2, H], [0.7, 0.1, H]])
   tcp = jnp.array([0.5, 0.12, 0.05])  # nearest offender: distractor 1 (0.03 m in y, 0.025 in z)
   before = jnp.array([False, False, False, True, True])  # 3 and 4 started outside
-  call = lambda dist, tgt=target, rec=before: isolation.isolation_terms(
-      tcp, tgt, dist, rec, 0.12, (0.3, -0.3), (0.7, 0.3))
-  terms, flags, cleared = call(d)
+  call = lambda dist, tgt=target, rec=before, paid=0.0: isolation.isolation_terms(
+      tcp, tgt, dist, rec, jnp.float32(paid), 0.12, (0.3, -0.3), (0.7, 0.3))
+  terms, flags, cleared, paid = call(d)
   t = floats(terms)
   np.testing.assert_allclose(t["gripper_to_offender"], 1 / (100 * np.hypot(0.03, 0.025) + 1),
                              rtol=1e-5)
@@ -320,15 +320,23 @@ def test_isolation_terms_by_hand():
   assert t["target_left_area"] == 0.0 and t["task_complete"] == 0.0
   assert float(flags["offending"]) == 2.0 and not flags["success"] and not flags["failure"]
   np.testing.assert_array_equal(cleared, [False, False, True, True, True])
+  assert float(paid) == 1.0 and t["cleared_refund"] == 0.0
   # Everything cleared, distractor 2 for the second time: only 0 and 1 earn the bonus.
   far = d.at[0].set(jnp.array([0.63, 0.0, H])).at[1].set(jnp.array([0.5, 0.13, H]))
-  terms, flags, _ = call(far, rec=cleared)
+  terms, flags, _, paid_after = call(far, rec=cleared, paid=paid)
   t = floats(terms)
   assert t["distractor_cleared"] == 2.0 and t["gripper_to_offender"] == 0.0
-  assert t["task_complete"] == 1.0 and flags["success"]
-  # The target pushed out of the work area: failure, no success.
-  terms, flags, _ = call(far + jnp.array([0.3, 0, 0]), tgt=jnp.array([0.75, 0.0, H]), rec=cleared)
-  assert float(terms["target_left_area"]) == 1.0 and flags["failure"] and not flags["success"]
+  assert t["task_complete"] == 1.0 and flags["success"] and float(paid_after) == 3.0
+  # Instead the target pushed out of the work area, clearing 0 and 1 on the way: failure, no success,
+  # and the episode's three bonuses (distractor 2's earlier, 0's and 1's now) are taken back, so that
+  # the episode nets the failure's -100 and the shaping.
+  terms, flags, _, _ = call(far + jnp.array([0.3, 0, 0]), tgt=jnp.array([0.75, 0.0, H]), rec=cleared, paid=paid)
+  t = floats(terms)
+  assert t["target_left_area"] == 1.0 and flags["failure"] and not flags["success"]
+  assert t["cleared_refund"] == 3.0 and t["distractor_cleared"] == 2.0
+  env = env_of("object_isolation")
+  np.testing.assert_allclose(scaled_reward(env, terms),
+                             floats(terms)["gripper_to_offender"] + 500 * 2 - 100 - 500 * 3, rtol=1e-5)
 
 
 def test_isolation_needs_four_distractors():

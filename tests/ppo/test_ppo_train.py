@@ -100,21 +100,26 @@ def test_episode_metrics_sum_each_term_over_finished_episodes(grid_run):
                              np.asarray(metrics["charts/success_rate"])[finished], atol=1e-6)
 
 
-@pytest.mark.parametrize("options", [{"normalize_returns": True}, {"normalize_values": True}])
-def test_normalisation_lets_the_critic_follow_rewards_a_thousand_times_larger(options):
-  """point_reach with rewards x 1000: the plain critic (output gain 1, Adam at 1e-3) explains none of
-  the value targets' variance in 60k steps, while return scaling or value-target normalisation bring
-  its explained variance above 0.9 (and with return scaling the targets near unit spread)."""
+def _late_metrics(config):
+  """point_reach with rewards x 1000, 40k steps: every metric averaged over the last 10 updates."""
   env = mjx_envs.make("point_reach")
-  hparams = ppo.HParams(learning_rate=1e-3, reward_scale=1000.0)
+  trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, num_minibatches=8, **config), total_steps=40_000)
+  _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(1), ppo.HParams(learning_rate=1e-3, reward_scale=1000.0))
+  return {k: float(np.nanmean(np.asarray(v)[-10:])) for k, v in metrics.items()}
 
-  def late(config):
-    trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, num_minibatches=8, **config), total_steps=60_000)
-    _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(1), hparams)
-    return {k: float(np.nanmean(np.asarray(v)[-10:])) for k, v in metrics.items()}
 
-  plain, normalised = late({}), late(options)
-  assert plain["losses/explained_variance"] < 0.5, plain["losses/explained_variance"]
+@pytest.fixture(scope="module")
+def plain_critic():
+  return _late_metrics({})
+
+
+@pytest.mark.parametrize("options", [{"normalize_returns": True}, {"normalize_values": True}])
+def test_normalisation_lets_the_critic_follow_rewards_a_thousand_times_larger(options, plain_critic):
+  """point_reach with rewards x 1000: the plain critic (output gain 1, Adam at 1e-3) explains little of
+  the value targets' variance, while return scaling or value-target normalisation bring its explained
+  variance above 0.9 (and with return scaling the targets near unit spread)."""
+  normalised = _late_metrics(options)
+  assert plain_critic["losses/explained_variance"] < 0.5, plain_critic["losses/explained_variance"]
   assert normalised["losses/explained_variance"] > 0.9, normalised["losses/explained_variance"]
   if options.get("normalize_returns"):
     assert 0.1 < normalised["values/target_std"] < 10.0, normalised["values/target_std"]
