@@ -74,7 +74,10 @@ def _assert_same_runs(out: pathlib.Path, reference: pathlib.Path) -> None:
       for key in want.files:
         if key not in skip:
           assert got[key].shape == want[key].shape, (name, key)
-          np.testing.assert_allclose(got[key], want[key], rtol=RTOL, atol=ATOL, err_msg=f"{name} {key}")
+          if want[key].dtype.kind in "US":  # the checkpoint's run record: the same run, whatever its devices
+            np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
+          else:
+            np.testing.assert_allclose(got[key], want[key], rtol=RTOL, atol=ATOL, err_msg=f"{name} {key}")
   got, want = (json.loads((d / "summary.json").read_text()) for d in (out, reference))
   assert len(got) == len(want) == 6
   for g, w in zip(got, want):
