@@ -4,8 +4,15 @@ A task subclass only says what its scene holds (`scene`), how an episode starts 
 what it observes beyond the robot (`task_observation`), and how a transition is scored
 (`evaluate`). Stepping reads as a list of stages:
 
-    action -> controls -> physics (n_substeps) -> grasp -> reward terms & flags -> observation
-           -> done
+    action -> controls -> physics (n_substeps) -> frame sensors at the final qpos -> grasp
+           -> reward terms & flags -> observation -> done
+
+Sensors. MuJoCo evaluates `sensordata` before a physics step integrates, so after the last substep
+the position sensors would describe the state one substep earlier (the TCP up to ~9 mm, a pushed
+cube ~8 mm behind at 5 ms; benchmarks/timestep_study.py). Every step therefore recomputes the frame
+sensors (`framepos` / `framequat`: TCP, pads, cubes) from the final qpos (`common.frame_sensors_fn`,
+forward kinematics, the same on every backend and without another mj_forward); forces, touch and
+contact sensors stay those of the last substep. A control step ends with its final state's poses.
 
 Actions are [8] vectors (another shape is a ValueError), clipped to [-1, 1]. A NaN entry (a diverged
 policy) is simulated as 0, and the transition ends the episode (terminated, not truncated) with
@@ -31,9 +38,7 @@ The grasp stage writes `info['grasped']` ([n_cubes] bool), which every task read
   quat in the TCP frame), its linear velocity to its displacement over the control period and its
   angular velocity to zero, and its `_pos`/`_quat` sensors to that pose. Only `qpos`, `qvel` and
   `sensordata` are read and written, so it works on every backend. The TCP pose comes from forward
-  kinematics of `qpos` (`common.site_pose_fn`), not from the `tcp_pos` / `tcp_quat` sensors, which
-  both backends compute before the last substep's integration (a cube placed by them would trail
-  the hand by one substep's motion, ~1 cm at full speed).
+  kinematics of `qpos` (`common.site_pose_fn`), as the frame sensors do.
 """
 
 from __future__ import annotations
@@ -51,7 +56,8 @@ from mjx_envs import camera, panda
 from mjx_envs.core import Env, State, check_action
 from mjx_envs.options import require
 from mjx_envs.physics import BACKEND_NAMES, make_physics, resolve_backend
-from mjx_envs.tasks.common import compose_pose, grasped, relative_pose, site_pose_fn, yaw_quat
+from mjx_envs.tasks.common import (compose_pose, frame_sensors_fn, grasped, relative_pose,
+                                   site_pose_fn, yaw_quat)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +175,7 @@ class PandaTask(Env):
     self._setup_camera(config)
     self.sensor = panda.SensorIndex(self.model)
     self.tcp_pose = site_pose_fn(self.model, "tcp")  # qpos -> TCP (pos, quat), exact
+    self.frame_sensors = frame_sensors_fn(self.model)  # (qpos, sensordata) -> sensordata
     self._velocity_scale = jnp.asarray(panda.JOINT_VELOCITY_LIMIT, jnp.float32)
     self._reward_scales = dict(config.reward_scales)
     # Resolve the reward terms and the observation once (one trace), so that a scale naming no
@@ -237,6 +244,7 @@ class PandaTask(Env):
     nan_action = jnp.any(jnp.isnan(action))
     ctrl = self.controls(jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0))
     data = self.physics.step(state.data, ctrl)
+    data = data.replace(sensordata=self.frame_sensors(data.qpos, data.sensordata))  # module doc
     info = dict(state.info, step=state.info["step"] + 1)
     data, info = self.grasp_stage(state.data, data, info)
     terms, flags, info = self.evaluate(state.data, data, info)

@@ -194,6 +194,64 @@ def site_pose_fn(model: mujoco.MjModel, site: str):
   return pose
 
 
+def frame_sensors_fn(model: mujoco.MjModel):
+  """The model's frame sensors (world-frame `framepos` / `framequat` of a site or a free body)
+  computed from `qpos` alone, as MuJoCo's sensor stage computes them at that qpos.
+
+  MuJoCo evaluates sensors in mj_forward, before mj_step integrates, so after a control step
+  `sensordata` holds the positions of the state one physics step before the final one (on every
+  backend). This recomputes them at the final qpos: sites by `site_pose_fn` (hinge and slide
+  chains), a free body from its free joint's qpos (its inertial frame for objtype "body", as
+  MuJoCo's xipos / xiquat). No other sensor is touched: forces, touch and contacts stay those of the
+  last physics step.
+
+  Returns:
+    `update(qpos [nq], sensordata [nsensordata]) -> sensordata` with the frame sensors replaced.
+
+  Raises:
+    ValueError: a frame sensor relative to another frame, or of an object kind not listed above.
+  """
+  kinds = (int(mujoco.mjtSensor.mjSENS_FRAMEPOS), int(mujoco.mjtSensor.mjSENS_FRAMEQUAT))
+  free = int(mujoco.mjtJoint.mjJNT_FREE)
+  site_poses, readers = {}, []
+  for i in range(model.nsensor):
+    kind, objtype, objid = int(model.sensor_type[i]), int(model.sensor_objtype[i]), int(model.sensor_objid[i])
+    if kind not in kinds:
+      continue
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, i) or f"#{i}"
+    adr, is_pos = int(model.sensor_adr[i]), kind == kinds[0]
+    if int(model.sensor_refid[i]) >= 0:
+      raise ValueError(f"frame sensor {name!r}: only world-frame sensors are supported")
+    if objtype == int(mujoco.mjtObj.mjOBJ_SITE):
+      site = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, objid)
+      pose = site_poses.setdefault(site, site_pose_fn(model, site))
+      read = lambda qpos, pose=pose, k=int(not is_pos): pose(qpos)[k]
+    elif objtype in (int(mujoco.mjtObj.mjOBJ_BODY), int(mujoco.mjtObj.mjOBJ_XBODY)):
+      j = int(model.body_jntadr[objid])
+      if (int(model.body_jntnum[objid]) != 1 or int(model.jnt_type[j]) != free
+          or int(model.body_parentid[objid]) != 0):
+        raise ValueError(f"frame sensor {name!r}: a body must hang from the world by a free joint")
+      q = int(model.jnt_qposadr[j])
+      inertial = objtype == int(mujoco.mjtObj.mjOBJ_BODY)
+      ipos = np.array(model.body_ipos[objid]) if inertial else np.zeros(3)
+      iquat = np.array(model.body_iquat[objid]) if inertial else np.array([1.0, 0.0, 0.0, 0.0])
+
+      def read(qpos, q=q, ipos=ipos, iquat=iquat, is_pos=is_pos):
+        quat = qpos[q + 3:q + 7] / jnp.linalg.norm(qpos[q + 3:q + 7])
+        return qpos[q:q + 3] + quat_to_mat(quat) @ ipos if is_pos else quat_mul(quat, iquat)
+    else:
+      raise ValueError(f"frame sensor {name!r}: objtype {objtype} is not supported (site or body)")
+    readers.append((adr, read))
+
+  def update(qpos: jax.Array, sensordata: jax.Array) -> jax.Array:
+    for adr, read in readers:
+      value = read(qpos)
+      sensordata = sensordata.at[adr:adr + value.shape[0]].set(value.astype(sensordata.dtype))
+    return sensordata
+
+  return update
+
+
 # ---- random layouts ------------------------------------------------------------------------------
 def uniform_in_box(low, high):
   """A draw function for `sample_separated`: points uniform in the box [low, high]."""

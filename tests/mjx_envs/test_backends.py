@@ -4,7 +4,11 @@ What is compared, and how tightly:
 
 * native vs. a plain float64 `mj_step` loop on the task's model, same initial state and the same
   float32 controls: bit-identical (the float64 state is carried between control steps as bits; the
-  float32 fields JAX sees are its rounding).
+  float32 fields JAX sees are its rounding), sensors too, except the frame sensors, which the task
+  recomputes at the final qpos: those equal MuJoCo's at the final state within float32 forward
+  kinematics (`sensor_reference.FRAME_ATOL`).
+* every backend (here native and MJX; warp in test_warp_backend.py): a step ends with the final
+  state's poses in its frame sensors, observation and readers (`sensor_reference`).
 * native vs. MJX, contact-free arm motion with smooth commands (no actuator force at its
   `forcerange`): qpos within 5e-5 rad, qvel 5e-4 rad/s, joint forces 1e-2 N, gripper pose 5e-5,
   for 30 control steps (measured: 5e-6 rad, 3e-5 rad/s, 1.3e-3 N, 3e-6). This is float32 (MJX)
@@ -24,6 +28,7 @@ import pytest
 
 import mjx_envs
 from mjx_envs import native, scripted
+from sensor_reference import FRAME_ATOL, assert_steps_end_at_final_poses, frame_columns, sensors_at
 
 TASK = "reach_random_cube"
 
@@ -69,6 +74,8 @@ def test_native_is_bit_identical_to_a_float64_mujoco_loop(envs, jitted):
   offset, size = native._component_offsets(model, native.CARRIED_SPEC)[
       mujoco.mjtState.mjSTATE_QPOS.value]
   qpos_cols = slice(offset, offset + size)
+  frame = frame_columns(model)
+  other = np.setdiff1d(np.arange(model.nsensordata), frame)
   for action in actions:
     ctrl = np.asarray(controls(jnp.asarray(action)))
     state = step(state, jnp.asarray(action))
@@ -80,10 +87,18 @@ def test_native_is_bit_identical_to_a_float64_mujoco_loop(envs, jitted):
     np.testing.assert_array_equal(np.asarray(state.data.qpos), d.qpos.astype(np.float32))
     np.testing.assert_array_equal(np.asarray(state.data.qvel), d.qvel.astype(np.float32))
     np.testing.assert_array_equal(np.asarray(state.data.act), d.act.astype(np.float32))
-    np.testing.assert_array_equal(np.asarray(state.data.sensordata), d.sensordata.astype(np.float32))
+    sensordata = np.asarray(state.data.sensordata)
+    np.testing.assert_array_equal(sensordata[other], d.sensordata[other].astype(np.float32))
+    final = sensors_at(model, d.qpos, d.qvel, d.act, d.ctrl)
+    np.testing.assert_allclose(sensordata[frame], final[frame], rtol=0, atol=FRAME_ATOL)
   expected = np.zeros(mujoco.mj_stateSize(model, native.CARRIED_SPEC))
   mujoco.mj_getState(model, d, expected, native.CARRIED_SPEC)
   np.testing.assert_array_equal(_exact(state.data), expected)  # incl. time and qacc_warmstart
+
+
+@pytest.mark.parametrize("backend", ["native", "mjx"])
+def test_a_step_ends_with_the_final_states_poses(backend, envs, jitted):
+  assert_steps_end_at_final_poses(envs[backend], *jitted[backend], jax.random.key(4))
 
 
 def test_contact_free_arm_motion_matches_mjx(envs, jitted):

@@ -457,6 +457,42 @@ def test_tcp_kinematics_match_mujoco():
     np.testing.assert_allclose(rot.reshape(3, 3), r, atol=1e-5)
 
 
+def test_frame_sensors_match_mujoco_at_random_states():
+  """`frame_sensors_fn` on random arm, finger and free-cube states (unnormalised cube quaternions
+  too) equals MuJoCo's mj_forward sensors for every frame sensor and leaves the others alone."""
+  env = env_of("object_isolation")
+  model, d = env.model, mujoco.MjData(env.model)
+  update = jax.jit(common.frame_sensors_fn(model))
+  rng = np.random.default_rng()
+  for _ in range(5):
+    qpos = np.zeros(model.nq)
+    qpos[:7] = rng.uniform(panda.JOINT_LOWER, panda.JOINT_UPPER)
+    qpos[7:9] = rng.uniform(0.0, panda.FINGER_OPEN, 2)
+    for i in range(len(env.cubes)):
+      qpos[9 + 7 * i:16 + 7 * i] = [*rng.uniform(-1, 1, 3), *rng.normal(size=4)]
+    d.qpos[:] = qpos
+    mujoco.mj_forward(model, d)
+    filler = rng.normal(size=model.nsensordata).astype(np.float32)
+    out = np.asarray(update(jnp.asarray(qpos, jnp.float32), jnp.asarray(filler)))
+    for name in env.sensor.names:
+      cols = env.sensor.slice(name)
+      if name.endswith(("_pos", "_quat")):  # framepos / framequat
+        np.testing.assert_allclose(out[cols], d.sensordata[cols], atol=2e-6, err_msg=name)
+      else:
+        np.testing.assert_array_equal(out[cols], filler[cols], err_msg=name)
+
+
+def test_frame_sensors_refuse_what_they_cannot_compute():
+  xml = """<mujoco><worldbody><site name="s"/><body name="b"><joint type="ball"/>
+    <geom size="0.1"/></body></worldbody><sensor>{}</sensor></mujoco>"""
+  for sensor, message in (('<framepos objtype="site" objname="s" reftype="body" refname="b"/>',
+                           "world-frame"),
+                          ('<framepos objtype="body" objname="b"/>', "free joint")):
+    model = mujoco.MjModel.from_xml_string(xml.format(sensor))
+    with pytest.raises(ValueError, match=message):
+      common.frame_sensors_fn(model)
+
+
 def test_marker_shape_is_checked():
   with pytest.raises(ValueError, match="marker shape"):
     panda.build_scene(markers=(panda.Marker("m", (0.5, 0.0), 0.1, shape="triangle"),))

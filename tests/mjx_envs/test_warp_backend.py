@@ -7,6 +7,7 @@ Warp runs its kernels on the CPU too, so CI checks the same code that runs on a 
 * a scripted grasp (contacts, saturating actuators): both grasp and lift the cube and agree on its
   final position within 5 mm;
 * under `BatchedEnv` (jit, auto-reset, nested vmap as in PPO sweeps) and inside the PPO program;
+* a step ends with the final state's poses in its frame sensors and observation (`sensor_reference`);
 * a contact budget that is too small is reported as `physics_overflow` and ends the episode, never
   passes silently; a BatchedEnv larger than the buffers' `max_worlds` is refused.
 """
@@ -22,6 +23,7 @@ pytest.importorskip("warp")
 
 import mjx_envs  # noqa: E402
 from mjx_envs import scripted  # noqa: E402
+from sensor_reference import assert_steps_end_at_final_poses  # noqa: E402
 
 TASK = "reach_random_cube"
 
@@ -68,6 +70,10 @@ def test_contact_free_arm_motion_matches_native(jitted):
                            ("fingers", slice(28, 30), 1e-5), ("touch", slice(30, 32), 1e-5),
                            ("task", slice(32, 38), 1e-4)]:
     np.testing.assert_allclose(warp[:, cols], nat[:, cols], rtol=0, atol=atol, err_msg=name)
+
+
+def test_a_step_ends_with_the_final_states_poses(envs, jitted):
+  assert_steps_end_at_final_poses(envs["warp"], *jitted["warp"], jax.random.key(4))
 
 
 def test_scripted_grasp_matches_native(envs, jitted):
