@@ -104,10 +104,13 @@ def _timed(fn, repeats):
   return (min(times), times), out
 
 
-def _compile(jitted, *args, **static):
+def _first_call(fn):
+  """Wall-clock seconds of the first call (compilation + one run) and its output."""
+  import jax  # pylint: disable=import-outside-toplevel
+
   start = time.perf_counter()
-  compiled = jitted.lower(*args, **static).compile()
-  return time.perf_counter() - start, compiled
+  out = jax.block_until_ready(fn())
+  return time.perf_counter() - start, out
 
 
 def measure(t: int, cfg: Config) -> dict:
@@ -115,34 +118,38 @@ def measure(t: int, cfg: Config) -> dict:
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   import numpy as np  # pylint: disable=import-outside-toplevel
 
-  from kernel_rl._src import bandwidth, dataset, decision  # pylint: disable=import-outside-toplevel
+  import kernel_rl as kr  # pylint: disable=import-outside-toplevel
 
   capacity = t + 1 if cfg.tight else _capacity(t)
   data, eps = synthetic_dataset(t, capacity, cfg.candidates, cfg.shapes, cfg.seed + t)
-  data = dataset.as_jax(data)
+  data = kr.Dataset(*(jnp.asarray(x) for x in data))  # on the device once, as the agent holds it
   eps = jnp.asarray(eps)
   key = jax.random.key(cfg.seed)
-  gamma, alpha = jnp.float32(0.5), jnp.float32(0.1)
   repeats = cfg.repeats if capacity <= 2048 else max(1, cfg.repeats - 1)
   row = dict(t=t, capacity=capacity, candidates=cfg.candidates, features=256)
 
+  # Compile time = first call - best later call (the public functions compile on first use).
   variants = (("model", "lu", "decision"), ("model", "neumann", "decision_neumann"),
               ("value_regression", "lu", "baseline"))
   for learner, solve_method, prefix in variants:
-    static = dict(learner=learner, max_iterations=32, solve_method=solve_method)
-    compile_s, run = _compile(decision._decide, data, eps, key, gamma, alpha, **static)  # pylint: disable=protected-access
-    run_s, out = _timed(lambda run=run: run(data, eps, key, gamma, alpha), repeats)
-    row[f"{prefix}_compile_s"] = compile_s
+    run = lambda learner=learner, solve_method=solve_method: kr.decide(
+        data, eps, key, learner=learner, gamma=0.5, alpha=0.1, max_iterations=32,
+        solve_method=solve_method)
+    first_s, _ = _first_call(run)
+    run_s, out = _timed(run, repeats)
+    row[f"{prefix}_compile_s"] = max(0.0, first_s - run_s[0])
     row[f"{prefix}_run_s"], row[f"{prefix}_run_s_all"] = run_s
     if prefix == "decision":
       row["policy_iterations"] = int(out.iterations)
       row["mean_neighbours"] = float(np.mean(np.asarray(out.counts)))
 
-  static = dict(learner="model", num_folds=cfg.num_folds, num_halvings=10, grid_size=8)
-  compile_s, run = _compile(bandwidth._search, data, gamma, **static)  # pylint: disable=protected-access
-  (run_s, all_s), out = _timed(lambda: run(data, gamma), repeats)
-  row.update(search_compile_s=compile_s, search_run_s=run_s, search_run_s_all=all_s,
-             searched_eps=[float(x) for x in np.asarray(out.eps)], load_average=os.getloadavg()[0])
+  search = lambda: kr.loso_bandwidth_search(data, learner="model", gamma=0.5,
+                                            num_folds=cfg.num_folds, num_halvings=10, grid_size=8)
+  first_s, _ = _first_call(search)
+  (run_s, all_s), out = _timed(search, repeats)
+  row.update(search_compile_s=max(0.0, first_s - run_s), search_run_s=run_s,
+             search_run_s_all=all_s, searched_eps=[float(x) for x in np.asarray(out.eps)],
+             load_average=os.getloadavg()[0])
   for name in ("decision", "decision_neumann", "baseline", "search"):
     row[f"{name}_vs_paper"] = row[f"{name}_run_s"] / PAPER_SECONDS_PER_DECISION
   return row

@@ -6,7 +6,7 @@ AAAI 2015, "Learning to Manipulate Unknown Objects in Clutter by Reinforcement")
     decision.action                                                     # candidate of s_t to execute
 
 or, online, `KernelRLAgent` (choose / observe / save / load). Every stage is also usable alone:
-`box_kernel` (§5), `nadaraya_watson` (eq. 1), `bellman_solve` and `policy_iteration` (§5),
+`box_kernel` and `candidate_kernel` (§5), `nadaraya_watson` (eq. 1), `bellman_solve` and `policy_iteration` (§5),
 `ucb_scores` / `ucb_choose` (§6), `loso_bellman_error` / `loso_bandwidth_search` (§7).
 """
 
@@ -16,7 +16,7 @@ from kernel_rl._src.bellman import SOLVE_METHODS, bellman_solve
 from kernel_rl._src.dataset import GRASP, PUSH, Dataset, episode_ids, make_dataset
 from kernel_rl._src.decision import LEARNERS, Decision, decide
 from kernel_rl._src.exploration import ucb_choose, ucb_scores
-from kernel_rl._src.kernel import box_kernel
+from kernel_rl._src.kernel import box_kernel, candidate_kernel
 from kernel_rl._src.policy_iteration import PolicyIterationResult, policy_iteration
 from kernel_rl._src.regression import discounted_returns, nadaraya_watson
 
@@ -32,6 +32,7 @@ __all__ = [
     "SOLVE_METHODS",
     "bellman_solve",
     "box_kernel",
+    "candidate_kernel",
     "decide",
     "discounted_returns",
     "episode_ids",

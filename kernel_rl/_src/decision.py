@@ -19,14 +19,11 @@ import numpy as np
 from kernel_rl._src import bellman, checks
 from kernel_rl._src import dataset as ds
 from kernel_rl._src.exploration import ucb_choose_impl, ucb_scores_impl
-from kernel_rl._src.kernel import candidate_kernel, state_kernel
+from kernel_rl._src.kernel import candidate_kernel_impl, distance_batch_size, state_kernel
 from kernel_rl._src.policy_iteration import policy_iteration_impl
 from kernel_rl._src.regression import discounted_returns, safe_ratio
 
 LEARNERS = ("model", "value_regression")
-
-# Elements of the float32 [B K, N] distance block built per step of the candidate-kernel map.
-_DISTANCE_BLOCK_ELEMENTS = 1 << 24
 
 
 class Decision(NamedTuple):
@@ -53,11 +50,6 @@ class Decision(NamedTuple):
   converged: jax.Array
 
 
-def distance_batch_size(capacity: int, num_candidates: int) -> int:
-  """States per step of the candidate-kernel map, bounding its float temporaries to ~64 MiB."""
-  return int(max(1, min(capacity, _DISTANCE_BLOCK_ELEMENTS // (num_candidates * capacity))))
-
-
 def _current_state_kernel(data: ds.Dataset, exec_features, exec_types, recorded, eps):
   t = data.t
   return state_kernel(t, data.features[t], data.types[t], data.candidate_mask[t], exec_features,
@@ -72,9 +64,9 @@ def decide_impl(data: ds.Dataset, eps, key, gamma, alpha, *, learner, max_iterat
   t = data.t
   n, k = data.types.shape
   if learner == "model":
-    kernel = candidate_kernel(data.features, data.types, data.candidate_mask, exec_features,
-                              exec_types, data.executed, recorded, eps, t + 1,
-                              batch_size=distance_batch_size(n, k))
+    kernel = candidate_kernel_impl(data.features, data.types, data.candidate_mask, exec_features,
+                                   exec_types, data.executed, recorded, eps, t + 1,
+                                   batch_size=distance_batch_size(n, k))
     plan = policy_iteration_impl(kernel, data.rewards, data.terminal, gamma, data.candidate_mask,
                                  ds.state_mask(data), max_iterations=max_iterations,
                                  solve_method=solve_method)

@@ -9,12 +9,18 @@ static under `jit`.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from kernel_rl._src import checks
+from kernel_rl._src import dataset as ds
 from kernel_rl._src.dataset import GRASP
+
+# Elements of the float32 [B K, N] distance block built per step of the candidate-kernel map.
+_DISTANCE_BLOCK_ELEMENTS = 1 << 24
 
 
 # Relative rounding of ||x||^2 + ||y||^2 - 2 x.y in float32 (64 ulps of the norms): a computed
@@ -129,8 +135,13 @@ def state_kernel(i, features, types, candidate_mask, exec_features, exec_types, 
   return kern & candidate_mask[:, None]
 
 
-def candidate_kernel(features, types, candidate_mask, exec_features, exec_types, executed,
-                     data_mask, eps, num_states, *, batch_size: int):
+def distance_batch_size(capacity: int, num_candidates: int) -> int:
+  """States per step of the candidate-kernel map, bounding its float temporaries to ~64 MiB."""
+  return int(max(1, min(capacity, _DISTANCE_BLOCK_ELEMENTS // (num_candidates * capacity))))
+
+
+def candidate_kernel_impl(features, types, candidate_mask, exec_features, exec_types, executed,
+                          data_mask, eps, num_states, *, batch_size: int):
   """Kernel [N, K, N] bool between every sampled candidate (state i, slot k) and every datum j.
 
   This is the whole of U_t (§5) against D_t. The [N K, F] x [F, N] product is done `batch_size`
@@ -175,3 +186,28 @@ def executed_sq_distances(exec_features, exec_types, data_mask):
   sq_dist = jnp.where(jnp.eye(n, dtype=bool), 0.0, sq_dist)
   comparable = (exec_types[:, None] == exec_types[None, :]) & data_mask[:, None] & data_mask[None, :]
   return jnp.where(comparable, sq_dist, jnp.inf)
+
+
+@functools.partial(jax.jit, static_argnames=("batch_size",))
+def _candidate_kernel(data, eps, batch_size):
+  exec_features, exec_types = ds.executed_actions(data)
+  return candidate_kernel_impl(data.features, data.types, data.candidate_mask, exec_features,
+                               exec_types, data.executed, ds.transition_mask(data), eps, data.t + 1,
+                               batch_size=batch_size)
+
+
+def candidate_kernel(data: ds.Dataset, eps, *, batch_size: int | None = None) -> jax.Array:
+  """The kernel of U_t against D_t (Boularias §5): [N, K, N] bool, entry (i, k, j) =
+  K((s_j, a_j), (s_i, a_i^k)) between candidate k of state i <= t and the action executed at j < t.
+
+  Args:
+    data: the Dataset (rows 0 .. t-1 recorded, row t the current state).
+    eps: [2] (eps_grasp, eps_push).
+    batch_size: states per block of the distance products (default: ~64 MiB of temporaries).
+  """
+  ds.validate_dataset(data, needs_current_state=True)
+  checks.check_eps("eps", eps)
+  n, k = np.shape(data.types)
+  batch_size = distance_batch_size(n, k) if batch_size is None else batch_size
+  checks.check_positive_int("batch_size", batch_size)
+  return _candidate_kernel(ds.as_jax(data), jnp.asarray(eps, jnp.float32), int(batch_size))

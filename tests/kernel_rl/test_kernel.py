@@ -69,21 +69,13 @@ def test_box_kernel_bad_input(bad, message):
 
 def test_candidate_kernel_in_blocks_matches_loop(rng):
   """The blocked build of the [N, K, N] kernel of U_t vs D_t, with blocks past s_t skipped."""
-  import jax.numpy as jnp
-  from kernel_rl._src import kernel
-
   n, k, f = 13, 3, 2
   a = ref.random_arrays(rng, n, k, f, t=int(rng.integers(1, n)))
   t = int(a["t"])
   eps = ref.random_eps(rng, 0, 6)
-  ef = a["features"][np.arange(n), a["executed"]]
-  et = a["types"][np.arange(n), a["executed"]]
+  data = kr.make_dataset(**a)
   for batch_size in (1, 4, 13):
-    got = kernel.candidate_kernel(jnp.asarray(a["features"]), jnp.asarray(a["types"]),
-                                  jnp.asarray(a["candidate_mask"]), jnp.asarray(ef),
-                                  jnp.asarray(et), jnp.asarray(a["executed"]),
-                                  jnp.arange(n) < t, jnp.asarray(eps), t + 1,
-                                  batch_size=batch_size)
+    got = kr.candidate_kernel(data, eps, batch_size=batch_size)
     want = ref.candidate_kernel(a["features"], a["types"], a["candidate_mask"], a["executed"], t,
                                 eps)
     np.testing.assert_array_equal(np.asarray(got), want)

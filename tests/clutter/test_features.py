@@ -3,7 +3,7 @@ push features seeing an obstacle placed behind the pushed object."""
 
 import numpy as np
 
-from kernel_rl._src import features as ft
+from clutter import features as ft
 
 
 def _cloud(rng, n=3000):

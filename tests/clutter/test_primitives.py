@@ -1,11 +1,13 @@
-"""Grasp and push primitives on the native MuJoCo Panda (mjx_envs.primitives)."""
+"""Grasp and push primitives on the native MuJoCo Panda (clutter.primitives)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from mjx_envs import clutter, panda, primitives as pr
+import clutter
+from clutter import primitives as pr
+from mjx_envs import panda
 
 
 @pytest.fixture(scope="module")
@@ -68,14 +70,14 @@ def test_pipe_at_the_corridor_front_is_graspable_and_pushed_on_leaves_it():
   q = ex.scene.initial_qpos()
   box, pipe = ex.scene.object_qpos
   q[box] += 0.09  # where the box push leaves it
-  q[pipe] = clutter.CORRIDOR_END_X - clutter.PIPE_RADIUS - rng.uniform(0.0, 0.01)
+  q[pipe] = clutter.scene.CORRIDOR_END_X - clutter.scene.PIPE_RADIUS - rng.uniform(0.0, 0.01)
   ex.reset(q)
   at = ex.object_positions()
   assert not clutter.left_corridor(at).any()
   state = ex.state()
   assert ex.grasp(pr.Grasp((*at[1, :2], 0.06), 0.0)) == 1.0
   ex.set_state(state)
-  ex.push(pr.Push((*at[1, :2], 0.06), 0.0, clutter.PIPE_RADIUS))
+  ex.push(pr.Push((*at[1, :2], 0.06), 0.0, clutter.scene.PIPE_RADIUS))
   assert clutter.left_corridor(ex.object_positions()).tolist() == [False, True]
 
 

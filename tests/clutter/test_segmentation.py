@@ -3,7 +3,7 @@
 import jax
 import numpy as np
 
-from kernel_rl._src import segmentation as sg
+from clutter import segmentation as sg
 import synthetic_depth as sd
 
 EYE = np.array([0.56, 0.0, 0.9], np.float32)

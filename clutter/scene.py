@@ -156,7 +156,7 @@ def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:
   """[len(walls)] int: the wall's group; walls whose boxes touch (within `tol` [m]) share one.
 
   Touching walls are one rigid obstacle in a depth image; a segmentation cannot (and need not)
-  split them, so they are one object of the ground truth (`scripts/clear_clutter.py`'s ARI).
+  split them, so they are one object of the ground truth (`clutter.perception.object_ari`).
   """
   lo, hi = [], []
   for s in scene.walls:
@@ -180,7 +180,7 @@ def left_corridor(positions: np.ndarray) -> np.ndarray:
   its corridor: past the open front, or out over a side or back wall.
 
   The paper is silent on what its experimenter did then; a real one would put the objects back, and
-  `scripts/clear_clutter.py` resets the scene.
+  `clutter.experiment` resets the scene.
   """
   back = BOX_CENTER_X - 0.025 - BACK_GAP
   inner = HALF_WIDTH + SIDE_GAP

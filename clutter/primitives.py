@@ -25,7 +25,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from mjx_envs import clutter, panda, scripted
+from clutter.scene import PARK, ClutterScene
+from mjx_envs import panda, scripted
 
 CONTROL_SUBSTEPS = 10
 PUSH_DISTANCE = 0.10  # [m]
@@ -64,7 +65,7 @@ class Push:
 class Executor:
   """Runs primitives on a ClutterScene's native MjData."""
 
-  def __init__(self, scene: clutter.ClutterScene, max_speed: float = 0.6):
+  def __init__(self, scene: ClutterScene, max_speed: float = 0.6):
     self.scene = scene
     self.model = scene.model
     self.data = mujoco.MjData(self.model)
@@ -189,7 +190,7 @@ class Executor:
 
   def _park(self, i: int) -> None:
     adr = self.scene.object_qpos[i]
-    self.data.qpos[adr:adr + 3] = clutter.PARK + [0.3 * i, 0, 0]
+    self.data.qpos[adr:adr + 3] = PARK + [0.3 * i, 0, 0]
     self.data.qpos[adr + 3:adr + 7] = (1, 0, 0, 0)
     dof = self.model.jnt_dofadr[self.model.body_jntadr[self.scene.object_bodies[i]]]
     self.data.qvel[dof:dof + 6] = 0.0
