@@ -40,9 +40,21 @@ class Config:
   gamma: float = 0.5
   """Discount (0.5 in the paper)."""
 
+  def __post_init__(self):
+    for name in ("steps", "repetitions"):
+      value = getattr(self, name)
+      if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if not self.learners or any(x not in kr.LEARNERS for x in self.learners):
+      raise ValueError(f"learners must be one or more of {list(kr.LEARNERS)}, "
+                       f"got {list(self.learners)}")
+    if not 0.0 <= self.gamma < 1.0:
+      raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")
 
+
+# cold: the step was the first of its process, so its decision_s includes the compilations.
 LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "left_corridor",
-            "num_candidates")
+            "num_candidates", "cold")
 
 
 def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, np.ndarray]:
@@ -61,10 +73,11 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
   if os.path.exists(world_path) and agent.t:
     with np.load(world_path) as saved:
       world.exec.set_state(saved["states"][agent.t])
-      log = {k: list(saved[k][: agent.t]) for k in LOG_KEYS}
+      log = {k: list(saved[k][: agent.t]) if k in saved else [False] * agent.t for k in LOG_KEYS}
       states = list(saved["states"][: agent.t + 1])
   else:
     states = [world.exec.state()]
+  first = agent.t
   while agent.t < cfg.steps:
     t = agent.t
     key = jax.random.fold_in(jax.random.key(1000 + rep), t)
@@ -85,7 +98,7 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
       world.exec.reset()
     for name, value in zip(LOG_KEYS, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                       decision_s, object_ari(seg_ids, seg.labels, world.scene),
-                                      cleared, left, len(actions))):
+                                      cleared, left, len(actions), t == first)):
       log[name].append(value)
     states.append(world.exec.state())
     write_npz(world_path, dict(states=np.asarray(states),

@@ -22,6 +22,17 @@ def empirical_values(rewards, types, left, gamma):
   return out
 
 
+def _finite_or_none(x) -> float | None:
+  """JSON has no NaN: an undefined mean is null."""
+  return float(x) if np.isfinite(x) else None
+
+
+def _mean_of_means(arrays) -> float | None:
+  """Mean over repetitions of each repetition's mean, skipping empty or all-NaN ones."""
+  means = [np.nanmean(a) for a in arrays if np.any(np.isfinite(a))]
+  return _finite_or_none(np.mean(means)) if means else None
+
+
 def figures(logs, steps, out, gamma):
   """Plots Figs. 7, 8 and 6 (mean +- std over repetitions) to `<out>/figures.png` and returns the
   summary: per learner, the repetitions that cleared within 100 steps, rewards, clearing and reset
@@ -51,8 +62,10 @@ def figures(logs, steps, out, gamma):
                                             for run in runs],
                             left_corridor_steps=[(np.where(run["left_corridor"])[0] + 1).tolist()
                                                  for run in runs],
-                            mean_decision_s=float(np.mean([run["decision_s"][1:].mean() for run in runs])),
-                            mean_ari=float(np.nanmean([run["ari"].mean() for run in runs])))
+                            # decisions that compiled (the first of each process) are left out
+                            mean_decision_s=_mean_of_means(
+                                [run["decision_s"][~run["cold"].astype(bool)] for run in runs]),
+                            mean_ari=_mean_of_means([run["ari"] for run in runs]))
   axes[0].legend()
   fig.tight_layout()
   fig.savefig(os.path.join(out, "figures.png"), dpi=100)
