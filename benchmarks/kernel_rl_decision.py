@@ -3,22 +3,26 @@
     python benchmarks/kernel_rl_decision.py [--quick] [--json PATH]
 
 For t in {100, 500, 1000, 2000, 5000} (quick: {100, 500}) recorded transitions with 20 candidate
-actions per state, it measures, compile time apart from the steady-state time:
-  * one decision of the paper's learner: box kernel of every candidate against every executed
-    action + Nadaraya-Watson models + policy iteration with LU Bellman solves + UCB (`decide`);
-  * the same decision with the §8 value-regression baseline (regression + UCB), a reference
-    measured in the same run;
-  * the leave-one-sequence-out bandwidth search (§7, `loso_bandwidth_search`);
+actions per state and 256 features per action, it measures, compile time apart from run time:
+  * the agent's step (`KernelRLAgent`, engine "lists"): record s_t's candidates, add them to the
+    sorted neighbour lists, value iteration warm-started from the previous step, UCB, then record
+    the transition and merge a_t into the lists; compiled once for the run's capacity;
+  * the agent's bandwidth search (§7, "optimal" target, on the latest whole sequences within
+    `search_window` transitions), alone, and the step including it: every step (the paper) and
+    amortised over the re-tunings of `retune_growth` = 0.1;
+  * today's dense decision, a reference measured in the same run: box kernel of every candidate
+    against every executed action + models + policy iteration with LU solves + UCB (`decide`), at
+    the capacity the agent used to hold (64 doubled until it exceeds t), and today's dense
+    bandwidth search on all the data (`loso_bandwidth_search`, "empirical" target);
 and prints each against the paper's 0.89 s per decision (one CPU; the paper's figure also
-includes perception, and its t stayed in the hundreds).
+includes perception, and its t stayed in the hundreds) and the new against the dense.
 
 Synthetic data, sized like the paper's features: a grasp feature is a 16 x 16 elevation grid of
 the hand's collision surface (256 values); a push feature is two 128-value half-surfaces (256).
 Candidates are drawn around a few object "shapes" per type with noise, so that the kernel at the
-chosen bandwidth links each candidate to a realistic share of the data. The padded capacity is
-what the agent would hold: 64 doubled until it exceeds t (`--tight`: exactly t + 1). Reported
-times are the best of `repeats` runs (all runs are in the JSON, with the load average): on a
-shared machine the slower runs measure the neighbours.
+chosen bandwidth links each candidate to about 4 % of the data (200 neighbours at t = 5000).
+Reported times are the best of `repeats` runs (all runs are in the JSON, with the load average):
+on a shared machine the slower runs measure the neighbours.
 """
 
 from __future__ import annotations
@@ -47,12 +51,17 @@ class Config:
   shapes: int = 12
   """Object shapes per action type around which the synthetic features are drawn."""
   repeats: int = 3
-  """Timed runs per measurement (the median is reported)."""
+  """Timed runs per measurement (the best is reported)."""
+  steps: int = 5
+  """Agent steps timed per size (after one that compiles and one warm-up)."""
+  max_neighbours: int = 512
+  """Length of the agent's neighbour lists."""
+  search_window: int = 512
+  """Transitions of the agent's bandwidth search."""
   num_folds: int = 16
   """Held-out sequences in the bandwidth search."""
   tight: bool = False
-  """Capacity t + 1 (no padding) instead of the agent's doubling from 64: shows what the padding
-  costs."""
+  """Dense reference at capacity t + 1 (no padding) instead of the doubling from 64."""
   seed: int = 0
 
 
@@ -120,38 +129,79 @@ def measure(t: int, cfg: Config) -> dict:
 
   import kernel_rl as kr  # pylint: disable=import-outside-toplevel
 
+  row = dict(t=t, candidates=cfg.candidates, features=256)
+  repeats = cfg.repeats if t <= 2000 else max(1, cfg.repeats - 1)
+
+  # -- the agent: one capacity for the whole (synthetic) run, steps t, t + 1, ...
+  steps = cfg.steps + 2
+  run, eps = synthetic_dataset(t + steps, t + steps + 2, cfg.candidates, cfg.shapes, cfg.seed + t)
+  run = kr.Dataset(*(np.asarray(x) for x in run))
+  history = {name: getattr(run, name)[:t] for name in ("features", "types", "candidate_mask",
+                                                       "executed", "rewards", "terminal",
+                                                       "sequence")}
+  agent = kr.KernelRLAgent.from_history(
+      history, feature_dim=256, num_candidates=cfg.candidates, initial_capacity=t + steps + 2,
+      retune_every=0, eps=eps, max_neighbours=cfg.max_neighbours,
+      search_window=cfg.search_window, seed=cfg.seed)
+  step_s = []
+  for i in range(steps):
+    row_i = t + i
+    start = time.perf_counter()
+    k = agent.choose(run.features[row_i], run.types[row_i], run.candidate_mask[row_i])
+    choose_s = time.perf_counter() - start
+    if i == 1:  # the decision on the agent's lists against today's dense kernel, same data
+      data = jax.tree.map(np.array, agent.dataset)  # a copy: the agent donates its buffers
+      dense = kr.decide(data, eps, jax.random.fold_in(jax.random.key(cfg.seed), row_i))
+      row["max_q_difference"] = float(np.max(np.abs(np.asarray(dense.q)
+                                                    - np.asarray(agent.last_decision.q))))
+      row["same_action"] = int(dense.action) == k
+      del data, dense
+    start = time.perf_counter()
+    agent.observe(float(run.rewards[row_i]), bool(run.terminal[row_i]))
+    jax.block_until_ready(agent.dataset.t)
+    step_s.append(choose_s + time.perf_counter() - start)
+  row.update(step_first_s=step_s[0], step_run_s=min(step_s[2:]), step_run_s_all=step_s[2:],
+             sweeps=int(agent.last_decision.iterations),
+             saturated=int(agent.last_decision.saturated),
+             mean_neighbours=float(np.mean(np.asarray(agent.last_decision.counts))))
+  row["step_compile_s"] = max(0.0, step_s[0] - row["step_run_s"])
+  first_s, _ = _first_call(agent.retune)
+  (search_s, search_all), out = _timed(agent.retune, repeats)
+  row.update(search_first_s=first_s, search_run_s=search_s, search_run_s_all=search_all,
+             searched_eps=[float(x) for x in np.asarray(out.eps)])
+  row["step_with_search_s"] = row["step_run_s"] + search_s
+  row["step_amortised_s"] = row["step_run_s"] + search_s / max(1.0, 0.1 * t)
+  del agent
+
+  # -- today's dense decision and search, same data
   capacity = t + 1 if cfg.tight else _capacity(t)
   data, eps = synthetic_dataset(t, capacity, cfg.candidates, cfg.shapes, cfg.seed + t)
-  data = kr.Dataset(*(jnp.asarray(x) for x in data))  # on the device once, as the agent holds it
+  data = kr.Dataset(*(jnp.asarray(x) for x in data))  # on the device once
   eps = jnp.asarray(eps)
   key = jax.random.key(cfg.seed)
-  repeats = cfg.repeats if capacity <= 2048 else max(1, cfg.repeats - 1)
-  row = dict(t=t, capacity=capacity, candidates=cfg.candidates, features=256)
-
-  # Compile time = first call - best later call (the public functions compile on first use).
-  variants = (("model", "lu", "decision"), ("model", "neumann", "decision_neumann"),
-              ("value_regression", "lu", "baseline"))
-  for learner, solve_method, prefix in variants:
-    run = lambda learner=learner, solve_method=solve_method: kr.decide(
-        data, eps, key, learner=learner, gamma=0.5, alpha=0.1, max_iterations=32,
-        solve_method=solve_method)
-    first_s, _ = _first_call(run)
-    run_s, out = _timed(run, repeats)
+  row["dense_capacity"] = capacity
+  variants = (("model", "dense"), ("value_regression", "baseline"))
+  for learner, prefix in variants:
+    decide = lambda learner=learner: kr.decide(data, eps, key, learner=learner, gamma=0.5,
+                                               alpha=0.1, max_iterations=32, solve_method="lu")
+    first_s, _ = _first_call(decide)
+    run_s, out = _timed(decide, repeats)
     row[f"{prefix}_compile_s"] = max(0.0, first_s - run_s[0])
     row[f"{prefix}_run_s"], row[f"{prefix}_run_s_all"] = run_s
-    if prefix == "decision":
+    if prefix == "dense":
       row["policy_iterations"] = int(out.iterations)
-      row["mean_neighbours"] = float(np.mean(np.asarray(out.counts)))
-
-  search = lambda: kr.loso_bandwidth_search(data, learner="model", gamma=0.5,
+  search = lambda: kr.loso_bandwidth_search(data, learner="model", gamma=0.5, target="empirical",
                                             num_folds=cfg.num_folds, num_halvings=10, grid_size=8)
   first_s, _ = _first_call(search)
-  (run_s, all_s), out = _timed(search, repeats)
-  row.update(search_compile_s=max(0.0, first_s - run_s), search_run_s=run_s,
-             search_run_s_all=all_s, searched_eps=[float(x) for x in np.asarray(out.eps)],
-             load_average=os.getloadavg()[0])
-  for name in ("decision", "decision_neumann", "baseline", "search"):
-    row[f"{name}_vs_paper"] = row[f"{name}_run_s"] / PAPER_SECONDS_PER_DECISION
+  (run_s, all_s), _ = _timed(search, repeats)
+  row.update(dense_search_compile_s=max(0.0, first_s - run_s), dense_search_run_s=run_s,
+             dense_search_run_s_all=all_s, load_average=os.getloadavg()[0])
+  for name in ("step", "step_with_search", "step_amortised", "dense", "search", "dense_search"):
+    key_s = f"{name}_run_s" if f"{name}_run_s" in row else f"{name}_s"
+    row[f"{name}_vs_paper"] = row[key_s] / PAPER_SECONDS_PER_DECISION
+  row["step_vs_dense"] = row["step_run_s"] / row["dense_run_s"]
+  row["step_with_search_vs_dense"] = row["step_with_search_s"] / (row["dense_run_s"]
+                                                                 + row["dense_search_run_s"])
   return row
 
 
@@ -171,21 +221,21 @@ def main(cfg: Config) -> list[dict]:
   print(f"kernel_rl decision benchmark on {platform.processor() or platform.machine()}, "
         f"jax {jax.__version__}, {jax.devices()[0].platform}; paper: "
         f"{PAPER_SECONDS_PER_DECISION} s per decision")
-  header = (f"{'t':>5} {'cap':>5} | {'decide compile':>14} {'run s':>8} {'/0.89':>6} {'PI it':>5} | "
-            f"{'neumann run s':>13} {'/0.89':>6} | {'baseline run s':>14} | "
-            f"{'search compile':>14} {'run s':>8} {'/0.89':>7} | {'load':>4}")
+  header = (f"{'t':>5} | {'step compile':>12} {'step s':>8} {'/0.89':>6} {'/dense':>6} "
+            f"{'sweeps':>6} | {'search s':>8} {'+step s':>8} {'amort. s':>8} | "
+            f"{'dense s':>8} {'dense search s':>14} {'/0.89':>6} | {'dq':>7} {'load':>4}")
   print(header)
   print("-" * len(header))
   rows = []
   for t in sizes:
     r = measure(t, cfg)
     rows.append(r)
-    print(f"{r['t']:>5} {r['capacity']:>5} | {r['decision_compile_s']:>14.2f} "
-          f"{r['decision_run_s']:>8.3f} {r['decision_vs_paper']:>6.2f} {r['policy_iterations']:>5} | "
-          f"{r['decision_neumann_run_s']:>13.3f} {r['decision_neumann_vs_paper']:>6.2f} | "
-          f"{r['baseline_run_s']:>14.4f} | {r['search_compile_s']:>14.2f} "
-          f"{r['search_run_s']:>8.3f} {r['search_vs_paper']:>7.2f} | {r['load_average']:>4.1f}",
-          flush=True)
+    print(f"{r['t']:>5} | {r['step_compile_s']:>12.2f} {r['step_run_s']:>8.4f} "
+          f"{r['step_vs_paper']:>6.3f} {r['step_vs_dense']:>6.3f} {r['sweeps']:>6} | "
+          f"{r['search_run_s']:>8.3f} {r['step_with_search_s']:>8.3f} "
+          f"{r['step_amortised_s']:>8.4f} | {r['dense_run_s']:>8.3f} "
+          f"{r['dense_search_run_s']:>14.3f} {r['dense_vs_paper']:>6.2f} | "
+          f"{r['max_q_difference']:>7.1e} {r['load_average']:>4.1f}", flush=True)
   if cfg.json:
     with open(cfg.json, "w", encoding="utf-8") as f:
       json.dump(dict(paper_seconds_per_decision=PAPER_SECONDS_PER_DECISION, jax=jax.__version__,

@@ -1,8 +1,9 @@
 """Candidate actions of one state (Boularias §4, §8): grasps and pushes sampled on the detected
 objects, with their elevation-grid features.
 
-Only objects at least `MIN_HEIGHT` tall and at most `MAX_LENGTH` long are acted on: §8 ignores
-objects lower than 3 cm, and the length limit leaves out the long walls of the paper's scene.
+Only objects at least `min_height` tall (`MIN_HEIGHT`, §8's 3 cm, by default) and at most
+`MAX_LENGTH` long are acted on: §8 ignores objects lower than its obstacles, and the length limit
+leaves out long walls.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ NUM_CANDIDATES = 16  # K: at most this many actions per state, drawn without rep
 MIN_HEIGHT, MAX_LENGTH = 0.03, 0.15  # [m]
 
 
-def candidates(grid, seg, rng: np.random.Generator, num_candidates: int = NUM_CANDIDATES):
+def candidates(grid, seg, rng: np.random.Generator, num_candidates: int = NUM_CANDIDATES,
+               min_height: float = MIN_HEIGHT):
   """Sampled grasps and pushes on the eligible detected objects, and their features.
 
   Per eligible object: 2 grasps (closing along its principal axis and across it) and 4 pushes (along
@@ -40,7 +42,7 @@ def candidates(grid, seg, rng: np.random.Generator, num_candidates: int = NUM_CA
     axis = np.arctan2(seg.object_axis[m, 1], seg.object_axis[m, 0])
     frame = np.array([seg.object_axis[m], [-seg.object_axis[m, 1], seg.object_axis[m, 0]]])
     lo, hi = (mine @ frame.T).min(0), (mine @ frame.T).max(0)
-    if seg.object_height[m] < MIN_HEIGHT or hi[0] - lo[0] > MAX_LENGTH:
+    if seg.object_height[m] < min_height or hi[0] - lo[0] > MAX_LENGTH:
       continue
     # The contact point (§4: the object's centre from segmentation) is the middle of the object's
     # extent in its principal frame, not the centroid of its visible points: the camera sees more

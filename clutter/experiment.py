@@ -2,10 +2,19 @@
 
 Per time-step: depth image and segmentation (`perception`, §3) -> sampled grasps and pushes with
 their features (`actions`, §4) -> `kernel_rl.KernelRLAgent.choose` (§5-7) -> the primitive in native
-MuJoCo (`primitives`). When every object is removed, or an object has left the corridor
-(`scene.left_corridor`: the experimenter puts the objects back), the scene is reset; a reset of the
-second kind ends the episode without reward, like a grasp that fails. Every step is saved (agent
-.npz + world .npz, both atomic), so a killed run resumes bit-identically.
+MuJoCo (`primitives`). When every object is removed, or an object has left the scene's area, the
+experimenter resets it; a reset of the second kind ends the episode without reward, like a grasp
+that fails. Every step is saved (agent .npz + world .npz, both atomic), so a killed run resumes
+bit-identically.
+
+Scenes (`Config.scene`):
+  "paper"  the box and pipe among fixed walls (`scene.paper_scene`); reset to the same layout; an
+           object has left when it is out of the corridor (`scene.left_corridor`); actions only on
+           objects taller than the walls (`scene.MIN_OBJECT_HEIGHT`).
+  "pile"   `pile_objects` random objects (`scene.random_pile`, drawn per repetition), re-piled at
+           new random poses at every reset (`scene.redrop`); an object has left when it is out of
+           the camera's view (`scene.left_workspace`), and a pile with no eligible object left
+           (all lower than `actions.MIN_HEIGHT`, say) is re-piled too.
 """
 
 from __future__ import annotations
@@ -21,10 +30,14 @@ import kernel_rl as kr
 from clutter import actions as act
 from clutter import report
 from clutter import features as ft
+from clutter import scene as sc
 from clutter.perception import World, object_ari
 from clutter.primitives import Grasp
-from clutter.scene import left_corridor
 from ppo.checkpoint import write_json, write_npz
+
+SCENES = ("paper", "pile")
+# The pile is dropped under the camera (perception.CAMERA looks at x = 0.56 m), within +-6 cm.
+PILE_CENTER, PILE_SPREAD = (0.56, 0.0), 0.06
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,12 +52,24 @@ class Config:
   """Learners to run: "model" (the paper) and/or "value_regression" (the §8 baseline)."""
   gamma: float = 0.5
   """Discount (0.5 in the paper)."""
+  scene: str = "paper"
+  """"paper" (the box and pipe of §8) or "pile" (random objects, re-piled at every reset)."""
+  pile_objects: int = 4
+  """Objects of a "pile" scene."""
+  pile_sizes: tuple[float, float] = (0.018, 0.035)
+  """Half sizes [m] of the pile's objects: at least 3.6 cm across, taller than the 3 cm of §8's
+  height threshold however they lie, at most 7 cm, narrower than the hand opens (8 cm)."""
 
   def __post_init__(self):
-    for name in ("steps", "repetitions"):
+    for name in ("steps", "repetitions", "pile_objects"):
       value = getattr(self, name)
       if not isinstance(value, int) or isinstance(value, bool) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if self.scene not in SCENES:
+      raise ValueError(f"scene must be one of {list(SCENES)}, got {self.scene!r}")
+    lo, hi = self.pile_sizes
+    if not 0.0 < lo <= hi:
+      raise ValueError(f"pile_sizes must be 0 < low <= high, got {self.pile_sizes}")
     if not self.learners or any(x not in kr.LEARNERS for x in self.learners):
       raise ValueError(f"learners must be one or more of {list(kr.LEARNERS)}, "
                        f"got {list(self.learners)}")
@@ -53,8 +78,76 @@ class Config:
 
 
 # cold: the step was the first of its process, so its decision_s includes the compilations.
+# decision_s: perception + candidates + decision; learn_s: the agent's decision + re-tuning alone.
+# left_corridor: an object left the scene's area (the corridor, or the pile's view).
 LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "left_corridor",
-            "num_candidates", "cold")
+            "num_candidates", "cold", "learn_s")
+# What the decision was made from (Boularias §5-7), for the diagnosis in docs/kernel_rl.md:
+# eps [2] in use; q_best_grasp / q_best_push: the largest Q of a candidate of that type (NaN if
+# none); bonus: the UCB bonus of the chosen action (inf: completely new); new_grasps / new_pushes:
+# completely new candidates of each type; search_error [2 (L + G)]: the average LOSO Bellman
+# error of every candidate bandwidth of the search that set eps (grasp ladder, grasp grid, push
+# ladder, push grid; NaN before the first search of the process), search_eps: those candidates.
+DIAGNOSTIC_KEYS = ("eps", "q_best_grasp", "q_best_push", "bonus", "new_grasps", "new_pushes",
+                   "search_error", "search_eps")
+
+
+class _Setting:
+  """The scene of one repetition and the experimenter's rules for it (see the module docstring)."""
+
+  def __init__(self, cfg: Config, rep: int):
+    self.cfg, self.rep = cfg, rep
+    self.min_height = sc.MIN_OBJECT_HEIGHT if cfg.scene == "paper" else act.MIN_HEIGHT
+    if cfg.scene == "paper":
+      self.world = World()
+    else:
+      rng = np.random.default_rng([7, rep])
+      scene, qpos = sc.random_pile(rng, cfg.pile_objects, center=PILE_CENTER, spread=PILE_SPREAD,
+                                   size_range=cfg.pile_sizes)
+      self.world = World(scene)
+      self._pile_up(qpos, rng)
+
+  def left(self) -> bool:
+    """An object on the table has left the scene's area."""
+    positions = self.world.exec.object_positions()
+    out = (sc.left_corridor(positions) if self.cfg.scene == "paper"
+           else sc.left_workspace(positions, PILE_CENTER))
+    return bool(np.any(out & ~self.world.exec.removed))
+
+  def _pile_up(self, qpos, rng, tries: int = 20) -> None:
+    """Resets the executor to the pile at `qpos`, dropping it again (with `rng`) while an object
+    has rolled out of view (after the executor's own settling)."""
+    for _ in range(tries):
+      self.world.exec.reset(qpos)
+      if not self.left():
+        return
+      qpos = sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD)
+
+  def reset(self, t: int) -> None:
+    """The experimenter sets the scene up again after step t."""
+    if self.cfg.scene == "paper":
+      self.world.exec.reset()
+    else:
+      rng = np.random.default_rng([8, self.rep, t])
+      self._pile_up(sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD), rng)
+
+
+def _diagnostics(agent: kr.KernelRLAgent, eps, types, k: int, width: int) -> tuple:
+  d = agent.last_decision
+  q, scores, counts = (np.asarray(x)[: len(types)] for x in (d.q, d.scores, d.counts))
+  best = lambda kind: float(q[types == kind].max()) if np.any(types == kind) else np.nan
+  new = counts == 0
+  s = agent.last_search
+  if s is None:
+    error = values = np.full(width, np.nan)
+  else:
+    error = np.concatenate([np.asarray(x) for x in (s.grasp_ladder_error, s.grasp_grid_error,
+                                                    s.push_ladder_error, s.push_grid_error)])
+    values = np.concatenate([np.asarray(x) for x in (s.grasp_ladder, s.grasp_grid, s.push_ladder,
+                                                     s.push_grid)])
+  return (np.asarray(eps, np.float32), best(kr.GRASP), best(kr.PUSH), float(scores[k] - q[k]),
+          int(np.sum(new & (types == kr.GRASP))), int(np.sum(new & (types == kr.PUSH))),
+          error.astype(np.float32), values.astype(np.float32))
 
 
 def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, np.ndarray]:
@@ -65,15 +158,22 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
   """
   agent_path = os.path.join(out, f"{learner}_{rep}.agent.npz")
   world_path = os.path.join(out, f"{learner}_{rep}.npz")
+  # Capacity for the whole run: its programs compile once, before the first decision.
   agent = kr.KernelRLAgent.resume(agent_path, feature_dim=ft.FEATURE_DIM,
                                   num_candidates=act.NUM_CANDIDATES, learner=learner,
-                                  gamma=cfg.gamma, seed=rep)
-  world = World()
-  log = {k: [] for k in LOG_KEYS}
+                                  gamma=cfg.gamma, seed=rep, initial_capacity=cfg.steps + 1)
+  setting = _Setting(cfg, rep)
+  world = setting.world
+  c = agent.config
+  width = 2 * (c["num_halvings"] + 1 + c["grid_size"])  # candidates of one bandwidth search
+  keys = LOG_KEYS + DIAGNOSTIC_KEYS
+  log = {k: [] for k in keys}
   if os.path.exists(world_path) and agent.t:
     with np.load(world_path) as saved:
       world.exec.set_state(saved["states"][agent.t])
-      log = {k: list(saved[k][: agent.t]) if k in saved else [False] * agent.t for k in LOG_KEYS}
+      missing = lambda k: {"cold": False, "eps": np.full(2, np.nan), "search_error":
+                           np.full(width, np.nan), "search_eps": np.full(width, np.nan)}.get(k, np.nan)
+      log = {k: list(saved[k][: agent.t]) if k in saved else [missing(k)] * agent.t for k in keys}
       states = list(saved["states"][: agent.t + 1])
   else:
     states = [world.exec.state()]
@@ -84,29 +184,41 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
     rng = np.random.default_rng([rep, t])
     tic = time.perf_counter()
     grid, _, seg_ids, seg = world.observe(key)
-    actions, feats, types = act.candidates(grid, seg, rng)
-    if not actions:  # nothing eligible detected: a null push (reward 0), recorded as such
+    actions, feats, types = act.candidates(grid, seg, rng, min_height=setting.min_height)
+    stuck = not actions
+    if stuck:  # nothing eligible detected: a null push (reward 0), recorded as such
       actions, feats, types = [None], np.zeros((1, ft.FEATURE_DIM), np.float32), np.array([kr.PUSH])
+    eps = agent.eps.copy()
+    tic_learn = time.perf_counter()
     k = agent.choose(feats, types)
+    choose_s = time.perf_counter() - tic_learn
     decision_s = time.perf_counter() - tic
     a = actions[k]
     reward = 0.0 if a is None else (world.exec.grasp(a) if isinstance(a, Grasp)
                                     else world.exec.push(a))
     cleared = bool(world.exec.removed.all())
-    left = bool(np.any(left_corridor(world.exec.object_positions()) & ~world.exec.removed))
+    # a pile with nothing left to act on is piled up again (the paper's scene always has the box)
+    left = setting.left() or (stuck and cfg.scene == "pile")
     if cleared or left:
-      world.exec.reset()
-    for name, value in zip(LOG_KEYS, (reward, float(agent.last_decision.q[k]), int(types[k]),
-                                      decision_s, object_ari(seg_ids, seg.labels, world.scene),
-                                      cleared, left, len(actions), t == first)):
+      setting.reset(t)
+    for name, value in zip(keys, (reward, float(agent.last_decision.q[k]), int(types[k]),
+                                  decision_s, object_ari(seg_ids, seg.labels, world.scene),
+                                  cleared, left, len(actions), t == first, np.nan)
+                           + _diagnostics(agent, eps, types, k, width)):
       log[name].append(value)
     states.append(world.exec.state())
     write_npz(world_path, dict(states=np.asarray(states),
                                **{k2: np.asarray(v) for k2, v in log.items()}))
+    tic_learn = time.perf_counter()
     agent.observe(reward, terminal=int(types[k]) == kr.GRASP or left)
+    log["learn_s"][-1] = choose_s + time.perf_counter() - tic_learn  # decide + re-tune
+    write_npz(world_path, dict(states=np.asarray(states),
+                               **{k2: np.asarray(v) for k2, v in log.items()}))
     print(f"{learner} rep {rep} t {t:3d} {'grasp' if types[k] == kr.GRASP else 'push '} "
           f"r {reward:.0f} q {log['predicted'][-1]:.2f} {decision_s:.2f}s ari {log['ari'][-1]:.2f} "
-          f"eps {np.round(agent.eps, 3)}", flush=True)
+          f"eps {np.round(eps, 3)} new g/p {log['new_grasps'][-1]}/{log['new_pushes'][-1]} "
+          f"qg {log['q_best_grasp'][-1]:.2f} qp {log['q_best_push'][-1]:.2f} "
+          f"bonus {log['bonus'][-1]:.2f}", flush=True)
   return {k2: np.asarray(v) for k2, v in log.items()}
 
 
@@ -120,6 +232,6 @@ def run(cfg: Config, out: str, *, resume: bool = False) -> dict:
     raise ValueError(f"{out} holds a run; pass --resume to continue it or choose another --out")
   logs = {learner: [run_repetition(learner, rep, cfg, out) for rep in range(cfg.repetitions)]
           for learner in cfg.learners}
-  summary = report.figures(logs, cfg.steps, out, cfg.gamma)
+  summary = report.figures(logs, cfg.steps, out, cfg.gamma, cfg.scene)
   write_json(os.path.join(out, "summary.json"), summary)
   return summary

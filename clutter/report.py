@@ -8,7 +8,10 @@ import numpy as np
 
 import kernel_rl as kr
 
-OPTIMAL_CYCLE = (0.0, 1.0, 1.0)  # the paper's scene: push the box, grasp the pipe, grasp the box
+# Fig. 8's "grasps the robot could have succeeded so far": in the paper's scene the best cycle is
+# push the box, grasp the pipe, grasp the box; in a pile, at most one grasp per step (an upper
+# bound: it takes every object to be graspable as it lies).
+OPTIMAL_CYCLE = {"paper": (0.0, 1.0, 1.0), "pile": (1.0,)}
 
 
 def empirical_values(rewards, types, left, gamma):
@@ -33,20 +36,35 @@ def _mean_of_means(arrays) -> float | None:
   return _finite_or_none(np.mean(means)) if means else None
 
 
-def figures(logs, steps, out, gamma):
-  """Plots Figs. 7, 8 and 6 (mean +- std over repetitions) to `<out>/figures.png` and returns the
-  summary: per learner, the repetitions that cleared within 100 steps, rewards, clearing and reset
-  steps, decision time and ARI."""
+def curves(rewards, scene: str):
+  """Fig. 7 and Fig. 8 of one repetition's rewards [T]: the average reward per time-step over the
+  last 20 steps (fewer at the start) and the average regret, (optimal - sum of rewards) / t."""
+  steps = len(rewards)
+  t = np.arange(1, steps + 1)
+  window = np.convolve(rewards, np.ones(20), "full")[:steps] / np.minimum(t, 20)
+  optimal = np.cumsum(np.resize(OPTIMAL_CYCLE[scene], steps))
+  return window, (optimal - np.cumsum(rewards)) / t
+
+
+def _mean_std(x) -> dict:
+  x = np.asarray(x, float)
+  return dict(mean=float(x.mean()), std=float(x.std()))
+
+
+def figures(logs, steps, out, gamma, scene="paper"):
+  """Plots Figs. 7, 8 and 6 (mean +- std over repetitions) to `<out>/figures.png`, writes the
+  per-repetition curves to `<out>/curves.npz` and returns the summary: per learner, the
+  repetitions that cleared within 100 steps, rewards, clearing and reset steps, Figs. 7 and 8 at
+  the last step and averaged over the run (mean and std over repetitions), decision time and ARI."""
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
   fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-  optimal = np.cumsum(np.resize(OPTIMAL_CYCLE, steps))
-  summary = {}
+  summary, saved = {}, {}
   for learner, runs in logs.items():
     r = np.stack([run["reward"] for run in runs])
-    avg = np.stack([np.convolve(x, np.ones(20), "full")[:steps] / np.minimum(np.arange(1, steps + 1), 20) for x in r])
-    regret = (optimal[None] - np.cumsum(r, 1)) / np.arange(1, steps + 1)
+    avg, regret = (np.stack(c) for c in zip(*(curves(x, scene) for x in r)))
+    saved[f"{learner}/avg_reward"], saved[f"{learner}/regret"] = avg, regret
     err = np.stack([np.abs(run["predicted"] - empirical_values(run["reward"], run["type"],
                                                                run["left_corridor"], gamma))
                     for run in runs])
@@ -65,8 +83,62 @@ def figures(logs, steps, out, gamma):
                             # decisions that compiled (the first of each process) are left out
                             mean_decision_s=_mean_of_means(
                                 [run["decision_s"][~run["cold"].astype(bool)] for run in runs]),
-                            mean_ari=_mean_of_means([run["ari"] for run in runs]))
+                            mean_learn_s=_mean_of_means(
+                                [run["learn_s"][~run["cold"].astype(bool)] for run in runs
+                                 if "learn_s" in run]),
+                            mean_ari=_mean_of_means([run["ari"] for run in runs]),
+                            total_reward_stats=_mean_std(r.sum(1)),
+                            fig7_last=_mean_std(avg[:, -1]), fig7_mean=_mean_std(avg.mean(1)),
+                            fig8_last=_mean_std(regret[:, -1]),
+                            fig8_mean=_mean_std(regret.mean(1)))
   axes[0].legend()
   fig.tight_layout()
   fig.savefig(os.path.join(out, "figures.png"), dpi=100)
+  plt.close(fig)
+  np.savez(os.path.join(out, "curves.npz"), **saved)
   return summary
+
+
+def load_logs(folder: str) -> dict[str, list[dict[str, np.ndarray]]]:
+  """The per-step logs of every `<learner>_<rep>.npz` in `folder` (runs of `experiment.run`),
+  per learner in repetition order, without the world states."""
+  import re  # pylint: disable=import-outside-toplevel
+
+  logs: dict[str, dict[int, dict]] = {}
+  for name in sorted(os.listdir(folder)):
+    match = re.fullmatch(r"(model|value_regression)_(\d+)\.npz", name)
+    if match:
+      with np.load(os.path.join(folder, name)) as saved:
+        logs.setdefault(match[1], {})[int(match[2])] = {k: saved[k] for k in saved.files
+                                                         if k != "states"}
+  return {learner: [runs[r] for r in sorted(runs)] for learner, runs in logs.items()}
+
+
+LABELS = {"model": "model (Boularias et al.)", "value_regression": "value regression (§8)"}
+
+
+def paper_figures(scenes: dict[str, dict[str, list[dict]]], path: str, steps: int) -> None:
+  """Figs. 7 and 8 of the paper, one row per scene: mean +- std over repetitions of the average
+  reward per time-step over the last 20 steps, and of the average regret."""
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  fig, axes = plt.subplots(len(scenes), 2, figsize=(11, 3.6 * len(scenes)), squeeze=False)
+  t = np.arange(1, steps + 1)
+  for row, (scene, logs) in enumerate(scenes.items()):
+    for learner, runs in logs.items():
+      window, regret = (np.stack(c) for c in zip(*(curves(run["reward"][:steps], scene)
+                                                    for run in runs)))
+      for ax, y in zip(axes[row], (window, regret)):
+        mean, std = y.mean(0), y.std(0)
+        ax.plot(t, mean, label=f"{LABELS[learner]}, {len(runs)} reps")
+        ax.fill_between(t, mean - std, mean + std, alpha=0.2)
+    axes[row, 0].set_title(f"{scene} scene: average reward per time-step (last 20 steps, Fig. 7)")
+    axes[row, 1].set_title(f"{scene} scene: average regret (Fig. 8)")
+    for ax in axes[row]:
+      ax.set_xlabel("time-step")
+      ax.grid(alpha=0.3)
+    axes[row, 0].legend(loc="upper left", fontsize=8)
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)

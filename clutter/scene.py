@@ -120,9 +120,13 @@ HALF_WIDTH = 0.06
 SIDE_GAP = 0.012
 BACK_GAP = 0.04
 # Taller than the paper's obstacles (which its 3 cm height threshold ignored, §8): with 2.5 cm
-# walls a sideways push slid the pipe over a side wall. The back wall (12 cm long) is therefore a
-# candidate object; the longer walls are left out by the candidates' 15 cm length limit.
+# walls a sideways push slid the pipe over a side wall. So the height threshold of the candidate
+# actions in this scene is MIN_OBJECT_HEIGHT, above the walls and below the box and the pipe (6 cm),
+# which limits the actions to the box and the pipe as the paper's threshold did. (At 3 cm the back
+# wall, 12 cm long, was a candidate object: a third of the candidates were grasps and pushes of a
+# fixed wall, and runs of up to 15 pushes on it moved nothing.)
 WALL_HEIGHT = 0.04
+MIN_OBJECT_HEIGHT = WALL_HEIGHT + 0.01
 # Where the side walls end, at the corridor's open front. The pipe rolled by the box push stops
 # before it (near 0.69 m); pushed on, it rolls past it (to 0.78 m). Inside the corridor the pipe is
 # whole in the camera's view (to x = 0.80 m) and has room in front for a grasp's finger. A front
@@ -188,31 +192,62 @@ def left_corridor(positions: np.ndarray) -> np.ndarray:
   return (x > CORRIDOR_END_X) | (x < back) | (np.abs(y) > inner)
 
 
-def random_pile(rng: np.random.Generator, num_objects: int = 6, center=(0.5, 0.0),
-                spread: float = 0.1, settle_steps: int = 400) -> tuple[ClutterScene, np.ndarray]:
-  """A pile of `num_objects` random boxes, lying cylinders and ellipsoids dropped around `center`
-  and left to settle. Returns the scene and the settled qpos."""
-  shapes = []
-  for i in range(num_objects):
-    kind = rng.choice(["box", "cylinder", "ellipsoid"])
-    if kind == "box":
-      size = tuple(rng.uniform(0.015, 0.035, 3))
-    elif kind == "cylinder":
-      size = (rng.uniform(0.015, 0.03), rng.uniform(0.03, 0.05))
-    else:
-      size = tuple(rng.uniform(0.015, 0.035, 3))
-    xy = np.asarray(center) + rng.uniform(-spread, spread, 2)
-    axis = rng.normal(size=3)
-    angle = rng.uniform(0, np.pi)
-    quat = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis / np.linalg.norm(axis)])
-    rgba = tuple(rng.uniform(0.2, 1.0, 3)) + (1.0,)
-    shapes.append(Shape(str(kind), tuple(float(s) for s in size),
-                        (float(xy[0]), float(xy[1]), 0.05 + 0.07 * i), tuple(quat), rgba=rgba))
-  scene = build(tuple(shapes))
+def _random_pose(rng, center, spread, layer):
+  """Position above `center` (+- spread) at drop height `layer` and a uniformly tilted quat."""
+  xy = np.asarray(center) + rng.uniform(-spread, spread, 2)
+  axis = rng.normal(size=3)
+  angle = rng.uniform(0, np.pi)
+  quat = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis / np.linalg.norm(axis)])
+  return (float(xy[0]), float(xy[1]), 0.05 + 0.07 * layer), tuple(quat)
+
+
+def settle(scene: ClutterScene, qpos, settle_steps: int = 400) -> np.ndarray:
+  """qpos after the objects at `qpos` fall and come to rest (arm at home, fingers open)."""
   data = mujoco.MjData(scene.model)
-  data.qpos[:] = scene.initial_qpos()
+  data.qpos[:] = qpos
   data.ctrl[:7] = 0.0
   data.ctrl[7:9] = panda.FINGER_OPEN
   for _ in range(settle_steps):
     mujoco.mj_step(scene.model, data)
-  return scene, data.qpos.copy()
+  return data.qpos.copy()
+
+
+def random_pile(rng: np.random.Generator, num_objects: int = 6, center=(0.5, 0.0),
+                spread: float = 0.1, settle_steps: int = 400,
+                size_range: tuple[float, float] = (0.015, 0.035)) -> tuple[ClutterScene, np.ndarray]:
+  """A pile of `num_objects` random boxes, lying cylinders and ellipsoids dropped around `center`
+  and left to settle; half sizes (cylinder radii) in `size_range` [m], cylinder half lengths in
+  [0.03, 0.05]. Returns the scene and the settled qpos."""
+  lo, hi = size_range
+  shapes = []
+  for i in range(num_objects):
+    kind = rng.choice(["box", "cylinder", "ellipsoid"])
+    if kind == "box":
+      size = tuple(rng.uniform(lo, hi, 3))
+    elif kind == "cylinder":
+      size = (rng.uniform(lo, min(hi, 0.03)), rng.uniform(0.03, 0.05))
+    else:
+      size = tuple(rng.uniform(lo, hi, 3))
+    pos, quat = _random_pose(rng, center, spread, i)
+    rgba = tuple(rng.uniform(0.2, 1.0, 3)) + (1.0,)
+    shapes.append(Shape(str(kind), tuple(float(s) for s in size), pos, quat, rgba=rgba))
+  scene = build(tuple(shapes))
+  return scene, settle(scene, scene.initial_qpos(), settle_steps)
+
+
+def redrop(scene: ClutterScene, rng: np.random.Generator, center=(0.5, 0.0), spread: float = 0.1,
+           settle_steps: int = 400) -> np.ndarray:
+  """The same objects piled up again: dropped at new random poses around `center` and settled
+  (what the experimenter does when a pile is cleared). Returns the settled qpos."""
+  q = scene.initial_qpos()
+  for i, adr in enumerate(scene.object_qpos):
+    pos, quat = _random_pose(rng, center, spread, i)
+    q[adr:adr + 3], q[adr + 3:adr + 7] = pos, quat
+  return settle(scene, q, settle_steps)
+
+
+def left_workspace(positions: np.ndarray, center=(0.56, 0.0), half: float = 0.2) -> np.ndarray:
+  """[n] bool: objects at `positions` [n, 3] whose centre is more than `half` [m] from `center`
+  in x or y (out of the camera's view), or below the table top."""
+  d = np.abs(positions[:, :2] - np.asarray(center))
+  return np.any(d > half, axis=1) | (positions[:, 2] < 0.0)

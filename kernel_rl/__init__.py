@@ -11,13 +11,15 @@ or, online, `KernelRLAgent` (choose / observe / save / load). Every stage is als
 """
 
 from kernel_rl._src.agent import KernelRLAgent
-from kernel_rl._src.bandwidth import BandwidthSearch, loso_bandwidth_search, loso_bellman_error
+from kernel_rl._src.bandwidth import (TARGETS, BandwidthSearch, loso_bandwidth_search,
+                                      loso_bellman_error)
 from kernel_rl._src.bellman import SOLVE_METHODS, bellman_solve
 from kernel_rl._src.dataset import GRASP, PUSH, Dataset, episode_ids, make_dataset
 from kernel_rl._src.decision import LEARNERS, Decision, decide
 from kernel_rl._src.exploration import ucb_choose, ucb_scores
 from kernel_rl._src.kernel import box_kernel, candidate_kernel
-from kernel_rl._src.policy_iteration import PolicyIterationResult, policy_iteration
+from kernel_rl._src.neighbours import Neighbours, neighbour_lists
+from kernel_rl._src.policy_iteration import PolicyIterationResult, policy_iteration, policy_model
 from kernel_rl._src.regression import discounted_returns, nadaraya_watson
 
 __all__ = [
@@ -27,9 +29,11 @@ __all__ = [
     "GRASP",
     "KernelRLAgent",
     "LEARNERS",
+    "Neighbours",
     "PUSH",
     "PolicyIterationResult",
     "SOLVE_METHODS",
+    "TARGETS",
     "bellman_solve",
     "box_kernel",
     "candidate_kernel",
@@ -40,7 +44,9 @@ __all__ = [
     "loso_bellman_error",
     "make_dataset",
     "nadaraya_watson",
+    "neighbour_lists",
     "policy_iteration",
+    "policy_model",
     "ucb_choose",
     "ucb_scores",
 ]

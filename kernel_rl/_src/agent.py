@@ -2,36 +2,112 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tempfile
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from kernel_rl._src import bandwidth as bw
 from kernel_rl._src import checks
-from kernel_rl._src.bandwidth import BandwidthSearch, loso_bandwidth_search
+from kernel_rl._src import dataset as ds
+from kernel_rl._src import neighbours as nbr
+from kernel_rl._src.bandwidth import TARGETS, BandwidthSearch, default_target
 from kernel_rl._src.dataset import Dataset
-from kernel_rl._src.decision import LEARNERS, Decision, decide
+from kernel_rl._src.decision import LEARNERS, Decision, decide_impl, decide_on_lists_impl
 
 _FORMAT = "kernel_rl.agent/1"
 _CONFIG_KEYS = ("feature_dim", "num_candidates", "learner", "gamma", "alpha", "seed",
                 "initial_capacity", "num_folds", "num_halvings", "grid_size", "max_iterations",
-                "solve_method", "retune_every")
+                "solve_method", "retune_every", "cv_target", "engine", "max_neighbours",
+                "retune_growth", "search_window")
+ENGINES = ("lists", "dense")
+_FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")
 
 
 def _capacity_for(rows: int, initial: int) -> int:
-  """Smallest initial * 2^m >= rows: capacity grows by doubling, so a run of T steps compiles the
-  decision and the search O(log T) times, and a resumed run lands on the same capacity as an
-  uninterrupted one (same compiled programs, same numbers)."""
+  """Smallest initial * 2^m >= rows: capacity grows by doubling, so a run that outgrows its initial
+  capacity compiles O(log T) times, and a resumed run lands on the same capacity as an
+  uninterrupted one (same compiled programs, same numbers). Give `initial_capacity` >= the run's
+  steps + 1 and the run compiles once."""
   capacity = initial
   while capacity < rows:
     capacity *= 2
   return capacity
 
 
+# -- the step programs (compiled once per capacity, ahead of the first decision) ------------------
+
+_build = jax.jit(nbr.build_impl, static_argnames=("width",))
+
+
+def _record_state(data: Dataset, features, types, mask) -> Dataset:
+  row = data.t
+  return data._replace(features=data.features.at[row].set(features),
+                       types=data.types.at[row].set(types),
+                       candidate_mask=data.candidate_mask.at[row].set(mask))
+
+
+def _choose_program(data, lists, features, types, mask, eps, key, gamma, alpha, values, *,
+                    learner, engine, max_iterations, solve_method):
+  """Records s_t's candidates in row t, adds them to the neighbour lists, decides."""
+  data = _record_state(data, features, types, mask)
+  if engine == "lists":
+    lists = nbr.add_state_impl(lists, data, data.t)
+    decision = decide_on_lists_impl(data, lists, eps, key, gamma, alpha, values, learner=learner,
+                                    tol=1e-6, max_sweeps=1000)
+  else:
+    decision = decide_impl(data, eps, key, gamma, alpha, learner=learner,
+                           max_iterations=max_iterations, solve_method=solve_method)
+  return data, lists, decision
+
+
+def latest_window(data: Dataset, width: int) -> Dataset:
+  """The latest whole sequences of `data` that fit `width` - 1 transitions, as a Dataset of
+  capacity `width` (its row t = the current state), sequence ids from 0 (jit-friendly)."""
+  n = data.capacity
+  rows = jnp.arange(n)
+  starts = (rows == 0) | jnp.concatenate([jnp.zeros((1,), bool), data.terminal[:-1]])
+  inside = starts & (rows >= data.t - (width - 1)) & (rows <= data.t)
+  # no sequence starts inside (one running sequence longer than the window): cut it
+  start = jnp.where(jnp.any(inside), jnp.argmax(inside), jnp.maximum(data.t - (width - 1), 0))
+  take = jnp.minimum(start + jnp.arange(width), n - 1)
+  t = data.t - start
+  keep = jnp.arange(width) <= t
+  pick = lambda x: x[take]
+  return Dataset(pick(data.features), pick(data.types), pick(data.candidate_mask) & keep[:, None],
+                 pick(data.executed), pick(data.rewards), pick(data.terminal),
+                 jnp.where(keep, pick(data.sequence) - data.sequence[start], 0), t)
+
+
+def _search_program(data, gamma, starts, *, width, **search):
+  """The bandwidth search (§7) on the latest `width` - 1 transitions (all of them if they fit),
+  its value iterations warm-started from `starts` (the previous search's values; "optimal")."""
+  if width < data.capacity:
+    data = latest_window(data, width)
+  optimal = search["target"] == "optimal"
+  result, values = bw.search_impl(data, gamma, starts=starts if optimal else None, **search)
+  return result, values if optimal else starts
+
+
+def _observe_program(data, lists, executed, reward, terminal, *, engine):
+  """Records transition t (a_t, r_t, s_{t+1} = s_F?), t <- t + 1, adds a_t to the lists."""
+  row = data.t
+  sequence = jnp.sum(data.terminal & ds.transition_mask(data), dtype=jnp.int32)
+  data = data._replace(executed=data.executed.at[row].set(executed),
+                       rewards=data.rewards.at[row].set(reward),
+                       terminal=data.terminal.at[row].set(terminal),
+                       sequence=data.sequence.at[row].set(sequence), t=row + 1)
+  if engine == "lists":
+    lists = nbr.add_transition_impl(lists, data, row)
+  return data, lists
+
+
 class KernelRLAgent:
-  """Holds D_t in growing numpy buffers and runs the loop of Boularias §2 one step at a time.
+  """Holds D_t in device buffers and runs the loop of Boularias §2 one step at a time.
 
       agent = KernelRLAgent(feature_dim=256, num_candidates=20, path="run.npz")
       k = agent.choose(features, types)        # [K, F], [K] of the actions sampled in s_t
@@ -42,16 +118,30 @@ class KernelRLAgent:
   default keys (folded from `seed` and t) the resumed run makes the same choices as an
   uninterrupted one.
 
+  The first `choose` compiles the decision, the recording of a transition and the bandwidth
+  search for the capacity ahead of time; nothing compiles again until the data outgrow it.
+
   Args:
     feature_dim: F, width of phi (grasp and push features zero-padded to a common width).
     num_candidates: K, candidate slots per state (fewer candidates are masked).
     learner: "model" (the paper) or "value_regression" (the §8 baseline).
     gamma, alpha: discount and UCB constant (0.5 and 0.1 in the paper).
     seed: seeds the default per-step keys.
-    initial_capacity: rows before the first doubling.
+    initial_capacity: rows before the first doubling; steps + 1 for a run that compiles once.
     num_folds, num_halvings, grid_size: bandwidth search, see `loso_bandwidth_search`.
-    max_iterations, solve_method: policy iteration, see `decide`.
+    max_iterations, solve_method: policy iteration of the "dense" engine, see `decide`.
     retune_every: re-tune the bandwidths after every this many steps (0: never).
+    retune_growth: and only once the data have grown by this fraction since the last re-tuning
+      (0: at every `retune_every`; 0.1: O(log T) re-tunings in a run of T steps).
+    search_window: the bandwidth search runs on the latest whole sequences within this many
+      transitions (the paper's runs never exceed it; it bounds the search's cost in long runs).
+    cv_target: the Bellman target of the bandwidth search, see `loso_bellman_error` (None: the
+      learner's default, "optimal" for "model", "empirical" for "value_regression").
+    engine: "lists" (sorted neighbour lists kept up to date one state and one transition at a
+      time, value iteration warm-started from the previous decision; `neighbour_lists`) or
+      "dense" (the kernel and policy iteration recomputed at every decision, `decide`).
+    max_neighbours: M, the length of each neighbour list ("lists"; at most the capacity). A
+      decision whose lists are full within eps is not exact: `last_decision.saturated` > 0.
     eps: initial (eps_grasp, eps_push), used until the first re-tuning.
     path: where to save after every step (None: not saved).
   """
@@ -60,12 +150,23 @@ class KernelRLAgent:
                gamma: float = 0.5, alpha: float = 0.1, seed: int = 0, initial_capacity: int = 64,
                num_folds: int = 16, num_halvings: int = 10, grid_size: int = 8,
                max_iterations: int = 32, solve_method: str = "lu", retune_every: int = 1,
-               eps=(0.0, 0.0), path: str | os.PathLike | None = None):
+               cv_target: str | None = None, engine: str = "lists", max_neighbours: int = 512,
+               retune_growth: float = 0.0, search_window: int = 512, eps=(0.0, 0.0),
+               path: str | os.PathLike | None = None):
     checks.check_positive_int("feature_dim", feature_dim)
     checks.check_positive_int("num_candidates", num_candidates)
     checks.check_positive_int("initial_capacity", initial_capacity, minimum=2)
     checks.check_positive_int("retune_every", retune_every, minimum=0)
+    checks.check_positive_int("max_neighbours", max_neighbours)
+    checks.check_positive_int("search_window", search_window, minimum=2)
+    if not retune_growth >= 0:
+      raise ValueError(f"retune_growth must be >= 0, got {retune_growth}.")
     checks.check_choice("learner", learner, LEARNERS)
+    checks.check_choice("engine", engine, ENGINES)
+    cv_target = default_target(learner) if cv_target is None else cv_target
+    checks.check_choice("cv_target", cv_target, TARGETS)
+    if cv_target == "optimal" and learner != "model":
+      raise ValueError(f"cv_target 'optimal' needs learner 'model', got {learner!r}.")
     checks.check_gamma(gamma)
     checks.check_eps("eps", np.asarray(eps, np.float32))
     if alpha < 0:
@@ -75,52 +176,117 @@ class KernelRLAgent:
                        initial_capacity=int(initial_capacity), num_folds=int(num_folds),
                        num_halvings=int(num_halvings), grid_size=int(grid_size),
                        max_iterations=int(max_iterations), solve_method=solve_method,
-                       retune_every=int(retune_every))
+                       retune_every=int(retune_every), cv_target=cv_target, engine=engine,
+                       max_neighbours=int(max_neighbours), retune_growth=float(retune_growth),
+                       search_window=int(search_window))
     self.path = None if path is None else os.fspath(path)
     self.eps = np.asarray(eps, np.float32)
-    self.t = 0
     self.last_decision: Decision | None = None
     self.last_search: BandwidthSearch | None = None
     self._pending = False
+    self._programs = None
+    self.last_retune = 0  # t of the last re-tuning
+    self._search_values = None  # the last search's values, its successor's warm start
     self._allocate(int(initial_capacity))
 
   # -- buffers ------------------------------------------------------------------------------------
 
-  def _allocate(self, capacity: int) -> None:
+  def _allocate(self, capacity: int, history: dict | None = None, t: int = 0,
+                values=None) -> None:
+    """Device buffers of `capacity` rows, holding `history` (trimmed to t rows) if given."""
     k, f = self.config["num_candidates"], self.config["feature_dim"]
-    self._features = np.zeros((capacity, k, f), np.float32)
-    self._types = np.zeros((capacity, k), np.int32)
-    self._mask = np.zeros((capacity, k), bool)
-    self._executed = np.zeros((capacity,), np.int32)
-    self._rewards = np.zeros((capacity,), np.float32)
-    self._terminal = np.zeros((capacity,), bool)
-    self._sequence = np.zeros((capacity,), np.int32)
+    shapes = dict(features=((k, f), np.float32), types=((k,), np.int32),
+                  candidate_mask=((k,), bool), executed=((), np.int32),
+                  rewards=((), np.float32), terminal=((), bool), sequence=((), np.int32))
+    arrays = {}
+    for name, (shape, dtype) in shapes.items():
+      buffer = np.zeros((capacity,) + shape, dtype)
+      if history is not None:
+        buffer[:t] = history[name][:t]
+      arrays[name] = jnp.asarray(buffer)
+    self._data = Dataset(*(arrays[name] for name in _FIELDS), jnp.asarray(t, jnp.int32))
+    # the dense engine never reads the lists: one entry each keeps them out of the way
+    width = min(capacity, self.config["max_neighbours"]) if self.config["engine"] == "lists" else 1
+    self._lists = (_build(self._data, width) if t and self.config["engine"] == "lists"
+                   else nbr.empty(capacity, k, width))
+    v = np.zeros((capacity,), np.float32)
+    if values is not None:
+      v[: len(values)] = values[:capacity]
+    self._values = jnp.asarray(v)
+    self._programs = None
 
-  _BUFFERS = ("_features", "_types", "_mask", "_executed", "_rewards", "_terminal", "_sequence")
+  @property
+  def t(self) -> int:
+    """Recorded transitions."""
+    return self._t
+
+  @property
+  def _t(self) -> int:
+    return int(self._data.t)
 
   @property
   def capacity(self) -> int:
-    return self._features.shape[0]
+    return self._data.features.shape[0]
 
   def _ensure_capacity(self, rows: int) -> None:
     capacity = _capacity_for(rows, self.config["initial_capacity"])
-    if capacity == self.capacity:
-      return
-    old = {name: getattr(self, name) for name in self._BUFFERS}
-    self._allocate(capacity)
-    for name, array in old.items():
-      getattr(self, name)[: array.shape[0]] = array
+    if capacity != self.capacity:
+      self._allocate(capacity, self.history(), self.t, np.array(self._values)[: self.t + 1])
+
+  @property
+  def _search_capacity(self) -> int:
+    return min(self.capacity, self.config["search_window"] + 1)
+
+  def _search_values_shape(self) -> tuple[int, int, int]:
+    c = self.config
+    return (2 * (c["num_halvings"] + 1 + c["grid_size"]), self._search_capacity, c["num_folds"])
 
   @property
   def dataset(self) -> Dataset:
-    """The padded Dataset (capacity rows; row t holds the pending state's candidates, if any)."""
-    return Dataset(self._features, self._types, self._mask, self._executed, self._rewards,
-                   self._terminal, self._sequence, np.asarray(self.t, np.int32))
+    """The padded Dataset (capacity rows; row t holds the pending state's candidates, if any).
+
+    Its device buffers are donated to (updated in place by) the next `choose` / `observe`: copy
+    what must outlive the step (`history()` does)."""
+    return self._data
+
+  @property
+  def neighbours(self) -> nbr.Neighbours:
+    """The sorted neighbour lists ("lists" engine), equal to `neighbour_lists(dataset, M)`."""
+    return self._lists
 
   @property
   def num_sequences(self) -> int:
     """Episodes started so far; the id of the running one."""
-    return int(np.sum(self._terminal[: self.t]))
+    return int(np.sum(np.asarray(self._data.terminal)[: self.t]))
+
+  # -- compiled programs --------------------------------------------------------------------------
+
+  def _compile(self) -> None:
+    """Compiles the decision, the observation and the bandwidth search for this capacity."""
+    c = self.config
+    k, f = c["num_candidates"], c["feature_dim"]
+    spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype)
+    f32 = spec((), jnp.float32)
+    key = jax.eval_shape(lambda: jax.random.key(0))
+    choose = jax.jit(functools.partial(
+        _choose_program, learner=c["learner"], engine=c["engine"],
+        max_iterations=c["max_iterations"], solve_method=c["solve_method"]),
+        donate_argnums=(0, 1))
+    observe = jax.jit(functools.partial(_observe_program, engine=c["engine"]),
+                      donate_argnums=(0, 1))
+    search = jax.jit(functools.partial(
+        _search_program, width=c["search_window"] + 1, learner=c["learner"],
+        target=c["cv_target"], num_folds=c["num_folds"], num_halvings=c["num_halvings"],
+        grid_size=c["grid_size"]))
+    data, lists = jax.eval_shape(lambda: self._data), jax.eval_shape(lambda: self._lists)
+    if self._search_values is None or self._search_values.shape[1] != self._search_capacity:
+      self._search_values = jnp.zeros(self._search_values_shape(), jnp.float32)
+    self._programs = dict(
+        choose=choose.lower(data, lists, spec((k, f), jnp.float32), spec((k,), jnp.int32),
+                            spec((k,), bool), spec((2,), jnp.float32), key, f32, f32,
+                            jax.eval_shape(lambda: self._values)).compile(),
+        observe=observe.lower(data, lists, spec((), jnp.int32), f32, spec((), bool)).compile(),
+        search=search.lower(data, f32, jax.eval_shape(lambda: self._search_values)).compile())
 
   # -- the loop -----------------------------------------------------------------------------------
 
@@ -149,22 +315,29 @@ class KernelRLAgent:
     checks.check_shape("candidate_mask", mask, (kk,))
     if not mask.any():
       raise ValueError("at least one candidate action must be valid.")
+    if self._pending:
+      raise RuntimeError("choose() was called twice without observe() in between.")
     self._ensure_capacity(self.t + 1)
+    if self._programs is None:
+      self._compile()
     row = self.t
-    self._features[row] = 0.0
-    self._features[row, :kk] = features
-    self._types[row] = 0
-    self._types[row, :kk] = types
-    self._mask[row] = False
-    self._mask[row, :kk] = mask
+    padded_features = np.zeros((k, f), np.float32)
+    padded_features[:kk] = features
+    padded_types = np.zeros((k,), np.int32)
+    padded_types[:kk] = types
+    padded_mask = np.zeros((k,), bool)
+    padded_mask[:kk] = mask
     if key is None:
       key = jax.random.fold_in(jax.random.key(self.config["seed"]), row)
     c = self.config
-    decision = decide(self.dataset, self.eps, key, learner=c["learner"], gamma=c["gamma"],
-                      alpha=c["alpha"], max_iterations=c["max_iterations"],
-                      solve_method=c["solve_method"])
+    self._data, self._lists, decision = self._programs["choose"](
+        self._data, self._lists, padded_features, padded_types, padded_mask,
+        np.asarray(self.eps, np.float32), key, np.float32(c["gamma"]), np.float32(c["alpha"]),
+        self._values)
+    if c["engine"] == "lists":
+      self._values = decision.values
     action = int(decision.action)
-    self._executed[row] = action
+    self._action = action
     self.last_decision = decision
     self._pending = True
     return action
@@ -174,27 +347,25 @@ class KernelRLAgent:
     action, re-tunes the bandwidths (§7) and saves."""
     if not self._pending:
       raise RuntimeError("observe() needs a preceding choose() for the same step.")
-    row = self.t
-    self._rewards[row] = reward
-    self._terminal[row] = bool(terminal)
-    self._sequence[row] = self.num_sequences
-    self.t += 1
+    self._data, self._lists = self._programs["observe"](
+        self._data, self._lists, np.int32(self._action), np.float32(reward), np.bool_(terminal))
     self._pending = False
-    every = self.config["retune_every"]
-    if every and self.t % every == 0:
+    every, growth = self.config["retune_every"], self.config["retune_growth"]
+    if every and self.t % every == 0 and self.t >= self.last_retune * (1.0 + growth):
       self.retune()
     if self.path is not None:
       self.save(self.path)
 
   def retune(self) -> BandwidthSearch:
     """Re-learns (eps_grasp, eps_push) on the recorded data (§7)."""
-    c = self.config
     self._ensure_capacity(self.t + 1)
-    search = loso_bandwidth_search(self.dataset, learner=c["learner"], gamma=c["gamma"],
-                                   num_folds=c["num_folds"], num_halvings=c["num_halvings"],
-                                   grid_size=c["grid_size"])
+    if self._programs is None:
+      self._compile()
+    search, self._search_values = self._programs["search"](
+        self._data, np.float32(self.config["gamma"]), self._search_values)
     self.eps = np.asarray(search.eps, np.float32)
     self.last_search = search
+    self.last_retune = self.t
     return search
 
   # -- persistence --------------------------------------------------------------------------------
@@ -202,23 +373,24 @@ class KernelRLAgent:
   def history(self) -> dict[str, np.ndarray]:
     """The recorded transitions 0 .. t-1 (trimmed copies)."""
     t = self.t
-    return dict(features=self._features[:t].copy(), types=self._types[:t].copy(),
-                candidate_mask=self._mask[:t].copy(), executed=self._executed[:t].copy(),
-                rewards=self._rewards[:t].copy(), terminal=self._terminal[:t].copy(),
-                sequence=self._sequence[:t].copy())
+    # host copies sliced on the host: a device slice per t would compile a program per t
+    return {name: np.array(getattr(self._data, name))[:t] for name in _FIELDS}
 
   def save(self, path: str | os.PathLike) -> None:
-    """Writes the recorded transitions, bandwidths and configuration to an .npz, atomically: a
-    temporary file in the same directory, fsync, then os.replace, so a kill at any moment leaves
-    either the previous or the new file, never a torn one. A pending (chosen but not observed)
-    action is not saved: on resume that step is simply chosen again."""
+    """Writes the recorded transitions, bandwidths, the decision's warm start and configuration to
+    an .npz, atomically: a temporary file in the same directory, fsync, then os.replace, so a kill
+    at any moment leaves either the previous or the new file, never a torn one. A pending (chosen
+    but not observed) action is not saved: on resume that step is simply chosen again."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    meta = dict(format=_FORMAT, t=self.t, config=self.config)
+    meta = dict(format=_FORMAT, t=self.t, config=self.config, last_retune=self.last_retune)
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
     try:
       with os.fdopen(fd, "wb") as f:
-        np.savez(f, meta=np.asarray(json.dumps(meta)), eps=self.eps, **self.history())
+        extra = {} if self._search_values is None else dict(
+            search_values=np.array(self._search_values))
+        np.savez(f, meta=np.asarray(json.dumps(meta)), eps=self.eps,
+                 values=np.array(self._values)[: self.t + 1], **extra, **self.history())
         f.flush()
         os.fsync(f.fileno())
       os.replace(tmp, path)
@@ -240,15 +412,36 @@ class KernelRLAgent:
       meta = json.loads(str(data["meta"]))
       if meta.get("format") != _FORMAT:
         raise ValueError(f"{path} is not a kernel_rl agent file (format {meta.get('format')!r}).")
-      config = meta["config"]
+      # files written before these settings existed searched with the paper's "empirical" target
+      # and decided on the dense kernel
+      config = dict(dict(cv_target="empirical", engine="dense", max_neighbours=512,
+                         retune_growth=0.0, search_window=1 << 30), **meta["config"])
       agent = cls(**{key: config[key] for key in _CONFIG_KEYS},
                   eps=data["eps"], path=path if keep_saving else None)
       t = int(meta["t"])
-      agent._ensure_capacity(t + 1)
-      for name, field in zip(cls._BUFFERS, ("features", "types", "candidate_mask", "executed",
-                                            "rewards", "terminal", "sequence")):
-        getattr(agent, name)[:t] = data[field]
-      agent.t = t
+      history = {name: data[name] for name in _FIELDS}
+      values = data["values"] if "values" in data else None
+      agent._allocate(_capacity_for(t + 1, agent.config["initial_capacity"]), history, t, values)
+      agent.last_retune = int(meta.get("last_retune", t))
+      if "search_values" in data and data["search_values"].shape == agent._search_values_shape():
+        agent._search_values = jnp.asarray(data["search_values"])
+    return agent
+
+  @classmethod
+  def from_history(cls, history: dict, *, eps=(0.0, 0.0), **kwargs) -> "KernelRLAgent":
+    """An agent that has recorded `history` (as `history()` returns it: features [t, K, F], types,
+    candidate_mask [t, K], executed, rewards, terminal, sequence [t]); `kwargs` as the constructor.
+    The neighbour lists are built from scratch."""
+    t = len(history["executed"])
+    agent = cls(eps=eps, **kwargs)
+    for name in _FIELDS:
+      if len(history[name]) != t:
+        raise ValueError(f"history[{name!r}] must have {t} rows, got {len(history[name])}.")
+    ds.make_dataset(*(np.asarray(history[name]) for name in ("features", "types", "executed",
+                                                             "rewards", "terminal", "sequence",
+                                                             "candidate_mask")), t=t)  # validates
+    agent._allocate(_capacity_for(t + 1, agent.config["initial_capacity"]), history, t)
+    agent.last_retune = t
     return agent
 
   @classmethod

@@ -1,13 +1,29 @@
 """Bandwidth learning by leave-one-sequence-out cross-validation (Boularias §7).
 
-For a held-out sequence [t1, t2[ and bandwidths eps, the Bellman error of the empirical policy
-pi_hat (the executed actions) is
+For a held-out sequence [t1, t2[ and bandwidths eps, the Bellman error is
 
-    BE(eps) = 1 / (t2 - t1) sum_{i = t1}^{t2 - 1} (r_i + gamma V_pi_hat(s_{i+1}) - Q_pi_hat(s_i, a_i))^2
+    BE(eps) = 1 / (t2 - t1) sum_{i = t1}^{t2 - 1} (r_i + gamma V(s_{i+1}) - Q(s_i, a_i))^2
 
 with V, Q learned from the other sequences only; the score of eps is the average of BE over the
 held-out sequences. The search then follows §7: eps_grasp over xi_grasp / 2^n, n = 0 .. 10 with
 eps_push = 0, refined on a grid over [eps*, 2 eps*]; then eps_push likewise with eps_grasp fixed.
+
+Which V and Q (`target`):
+  "empirical"  the paper's §7 as printed: V_pi_hat, Q_pi_hat of the empirical policy pi_hat (the
+               executed actions), from the learned model ("model") or from eq. 1 on the empirical
+               returns ("value_regression", the §8 baseline).
+  "optimal"    (the "model" learner's default) the Bellman optimality error of the learned Q*:
+               Q = Q*_train(s_i, a_i) and V(s_{i+1}) = max_a Q*_train(s_{i+1}, a) over the
+               candidates sampled in s_{i+1}, by value iteration on the MDP over U_t that the
+               training sequences define (§5). Why (docs/kernel_rl.md, "Diagnosis"): under pi_hat a
+               push that is followed by another push has the target gamma V_pi_hat(s_{i+1}), and at
+               eps_push -> 0 every push has no neighbour, so V = 0 on every push and each such
+               residual is exactly 0; with the long runs of pushes of exploration that degenerate
+               fit wins, eps_push collapses, every push is then "completely new" to §6's rule and
+               the robot keeps pushing. Under Q* the target of a push into a graspable state is
+               gamma max_a Q*(s_{i+1}, a) > 0 whatever was executed next, which is the credit of
+               §8-9 ("an object could have been immediately grasped in the state that followed the
+               useful push").
 
 Choices where the paper is silent (documented, deliberate):
   * A sequence is an episode: the run of pushes ended by a grasp (`Dataset.sequence`). Holding out
@@ -24,7 +40,10 @@ Choices where the paper is silent (documented, deliberate):
     action with no training neighbour gets 0 (eq. 1).
   * The Bellman equation is solved by the Neumann iteration (`bellman.neumann_fixed_point`), all
     folds of one candidate in one [N, N] x [N, F] product per sweep: a factorisation per
-    (candidate, fold) pair would be O(N^3) each.
+    (candidate, fold) pair would be O(N^3) each. "optimal" runs value iteration instead, all folds
+    of one candidate in one [N K, N] x [N, F] product per sweep, warm-started from the previous
+    candidate's values (the candidates are evaluated in order, and neighbouring bandwidths have
+    close values).
   * Ties go to the first candidate in the order of §7: on the ladder (xi, xi/2, ...) the larger,
     smoother bandwidth; on the grid (eps* upwards) eps* itself unless beaten.
   * xi_type is the largest distance between executed actions of that type in D_t.
@@ -44,8 +63,11 @@ from kernel_rl._src import dataset as ds
 from kernel_rl._src.bellman import neumann_fixed_point
 from kernel_rl._src.dataset import GRASP, PUSH
 from kernel_rl._src.decision import LEARNERS
-from kernel_rl._src.kernel import bandwidth_of, executed_sq_distances
+from kernel_rl._src.kernel import (bandwidth_of, data_center, executed_sq_distances,
+                                   squared_distances)
 from kernel_rl._src.regression import discounted_returns, safe_ratio
+
+TARGETS = ("optimal", "empirical")
 
 # Elements of the float32 [N, N] kernels held at once by the vmapped candidates.
 _KERNEL_BATCH_ELEMENTS = 1 << 26
@@ -85,6 +107,11 @@ class _Folds(NamedTuple):
   train: jax.Array  # [N, F] float, training transitions of each fold
   test: jax.Array  # [N, F] float, held-out transitions of each fold
   xi: jax.Array  # [2]
+  # "optimal" only (else None): every sampled candidate against every usable executed action.
+  candidate_sq_dist: jax.Array | None  # [N, K, N], inf across types / unusable / invalid
+  candidate_types: jax.Array | None  # [N, K]
+  candidate_valid: jax.Array | None  # [N, K] valid candidates of usable states
+  executed: jax.Array | None  # [N]
 
 
 def _held_out_sequences(sequence, usable, num_folds):
@@ -102,7 +129,26 @@ def _max_distance(sq_dist, exec_types, action_type):
   return jnp.sqrt(jnp.max(jnp.where(same & jnp.isfinite(sq_dist), sq_dist, 0.0)))
 
 
-def prepare_folds(data: ds.Dataset, gamma, num_folds: int) -> _Folds:
+def _candidate_sq_distances(data: ds.Dataset, usable, exec_features, exec_types):
+  """[N, K, N] squared distance between candidate k of usable state i and usable executed action
+  j (0 for the executed candidate against itself), inf where the kernel is 0 at any eps."""
+  n, k = data.types.shape
+  center = data_center(exec_features, usable)
+  valid = data.candidate_mask & usable[:, None]
+
+  def one_state(i):
+    sq = squared_distances(data.features[i], exec_features, center)
+    is_self = (jnp.arange(n)[None, :] == i) & (jnp.arange(k)[:, None] == data.executed[i])
+    sq = jnp.where(is_self, 0.0, sq)
+    comparable = ((data.types[i][:, None] == exec_types[None, :]) & usable[None, :]
+                  & valid[i][:, None])
+    return jnp.where(comparable, sq, jnp.inf)
+
+  batch = int(max(1, min(n, (1 << 24) // (k * n))))
+  return jax.lax.map(one_state, jnp.arange(n), batch_size=batch), valid
+
+
+def prepare_folds(data: ds.Dataset, gamma, num_folds: int, with_candidates: bool = False) -> _Folds:
   exec_features, exec_types = ds.executed_actions(data)
   recorded = ds.transition_mask(data)
   returns, complete = discounted_returns(data.rewards, data.terminal, data.t, gamma)
@@ -116,8 +162,13 @@ def prepare_folds(data: ds.Dataset, gamma, num_folds: int) -> _Folds:
   test = (data.sequence[:, None] == held[None, :]) & usable[:, None] & fold_valid[None, :]
   train = usable[:, None] & ~test
   continues = (~data.terminal).astype(jnp.float32)[:, None]
+  candidates = (None, None, None, None)
+  if with_candidates:
+    cand_sq, valid = _candidate_sq_distances(data, usable, exec_features, exec_types)
+    candidates = (cand_sq, data.types, valid, data.executed)
   return _Folds(sq_dist, exec_types, data.rewards.astype(jnp.float32)[:, None], continues,
-                returns[:, None], train.astype(jnp.float32), test.astype(jnp.float32), xi)
+                returns[:, None], train.astype(jnp.float32), test.astype(jnp.float32), xi,
+                *candidates)
 
 
 def _next(v):
@@ -125,8 +176,16 @@ def _next(v):
   return jnp.concatenate([v[1:], jnp.zeros_like(v[:1])], axis=0)
 
 
-def _average_bellman_error(folds: _Folds, eps, gamma, learner, tol, max_iterations):
-  """Average over held-out sequences of BE(eps), §7 -> []."""
+def _fold_average(folds: _Folds, residual):
+  """Average over held-out sequences of the mean squared residual [N, F] of each -> []."""
+  per_fold_count = jnp.sum(folds.test, axis=0)
+  per_fold = safe_ratio(jnp.sum(folds.test * residual**2, axis=0), per_fold_count)
+  has_test = per_fold_count > 0
+  return safe_ratio(jnp.sum(jnp.where(has_test, per_fold, 0.0)), jnp.sum(has_test))
+
+
+def _empirical_bellman_error(folds: _Folds, eps, gamma, learner, tol, max_iterations):
+  """BE(eps) of the empirical policy pi_hat (§7 as printed), averaged over folds -> []."""
   threshold = bandwidth_of(folds.exec_types, eps)[:, None] ** 2
   kernel = (folds.sq_dist <= threshold).astype(jnp.float32)  # [N, N], K((s_j,a_j),(s_i,a_i))
   counts = kernel @ folds.train  # [N, F]
@@ -143,18 +202,81 @@ def _average_bellman_error(folds: _Folds, eps, gamma, learner, tol, max_iteratio
     values = regress(jnp.broadcast_to(folds.returns, counts.shape))
   # Q_pi_hat(s_i, a_i) = V_pi_hat(s_i) for the empirical policy.
   residual = folds.rewards + gamma * folds.continues * _next(values) - values
-  per_fold_count = jnp.sum(folds.test, axis=0)
-  per_fold = safe_ratio(jnp.sum(folds.test * residual**2, axis=0), per_fold_count)
-  has_test = per_fold_count > 0
-  return safe_ratio(jnp.sum(jnp.where(has_test, per_fold, 0.0)), jnp.sum(has_test))
+  return _fold_average(folds, residual)
 
 
-def _errors(folds, eps_candidates, gamma, learner, tol, max_iterations):
-  """Average Bellman error of every candidate [E, 2] -> [E], vmapped in memory-bounded batches."""
+def _optimal_bellman_error(folds: _Folds, eps, gamma, values, tol, max_iterations):
+  """BE(eps) of the learned Q*, averaged over folds, and the values V*_train [N, F] (the next
+  candidate's warm start); `values` [N, F] is this one's."""
+  n, k, _ = folds.candidate_sq_dist.shape
+  threshold = bandwidth_of(folds.candidate_types, eps)[..., None] ** 2
+  kernel = (folds.candidate_sq_dist <= threshold).astype(jnp.float32).reshape(n * k, n)
+  counts = (kernel @ folds.train).reshape(n, k, -1)  # [N, K, F]
+  valid = folds.candidate_valid[..., None]
+
+  def q_of(v):  # Q(s_i, a_i^k) = R_hat + gamma T_hat V from the training transitions (§5)
+    backup = folds.rewards + gamma * folds.continues * _next(v)
+    return safe_ratio((kernel @ (folds.train * backup)).reshape(n, k, -1), counts)
+
+  def v_of(q):  # V*(s_i) = max over the candidates sampled in s_i; 0 without one
+    best = jnp.max(jnp.where(valid, q, -jnp.inf), axis=1)
+    return jnp.where(jnp.any(valid, axis=1), best, 0.0)
+
+  def cond(carry):
+    _, step, it = carry
+    return (step * gamma > tol * (1.0 - gamma)) & (it < max_iterations)
+
+  def body(carry):  # a gamma-contraction in the max norm, as the Neumann iteration
+    v, _, it = carry
+    v_new = v_of(q_of(v))
+    return v_new, jnp.max(jnp.abs(v_new - v)), it + 1
+
+  inf = jnp.asarray(jnp.inf, jnp.float32)
+  values, _, _ = jax.lax.while_loop(cond, body, (values, inf, jnp.zeros((), jnp.int32)))
+  q = q_of(values)
+  q_executed = jnp.take_along_axis(q, folds.executed[:, None, None], axis=1)[:, 0]  # [N, F]
+  residual = folds.rewards + gamma * folds.continues * _next(values) - q_executed
+  return _fold_average(folds, residual), values
+
+
+def _same_kernel(folds: _Folds, eps_a, eps_b):
+  """[] bool: the candidate kernels at eps_a and eps_b are equal (no candidate distance lies
+  between the two bandwidths of its type)."""
+  a = bandwidth_of(folds.candidate_types, eps_a)[..., None] ** 2
+  b = bandwidth_of(folds.candidate_types, eps_b)[..., None] ** 2
+  d = folds.candidate_sq_dist
+  return ~jnp.any((d > jnp.minimum(a, b)) & (d <= jnp.maximum(a, b)))
+
+
+def _errors(folds, eps_candidates, gamma, learner, target, tol, max_iterations, starts=None):
+  """Average Bellman error of every candidate [E, 2] -> ([E], values).
+
+  "empirical": vmapped in memory-bounded batches; values None. "optimal": in order, each value
+  iteration started from `starts` [E, N, F] (the previous re-tuning's values of the same
+  candidates) or else from the previous candidate's values; a candidate whose kernel equals the
+  previous one's (on the ladder's low end only duplicates match) reuses its result. Values
+  [E, N, F] are the V*_train of every candidate."""
   n = folds.sq_dist.shape[0]
+  if target == "optimal":
+    def step(carry, x):
+      prev_eps, prev_error, prev_values, first = carry
+      eps, start = x
+      start = prev_values if start is None else start
+
+      def solve():
+        return _optimal_bellman_error(folds, eps, gamma, start, tol, max_iterations)
+
+      same = ~first & _same_kernel(folds, prev_eps, eps)
+      error, values = jax.lax.cond(same, lambda: (prev_error, prev_values), solve)
+      return (eps, error, values, jnp.zeros((), bool)), (error, values)
+
+    init = (eps_candidates[0], jnp.zeros((), jnp.float32), jnp.zeros_like(folds.train),
+            jnp.ones((), bool))
+    _, (errors, values) = jax.lax.scan(step, init, (eps_candidates, starts))
+    return errors, values
   batch = max(1, _KERNEL_BATCH_ELEMENTS // (n * n))
-  one = lambda eps: _average_bellman_error(folds, eps, gamma, learner, tol, max_iterations)
-  return jax.lax.map(one, eps_candidates, batch_size=batch)
+  one = lambda eps: _empirical_bellman_error(folds, eps, gamma, learner, tol, max_iterations)
+  return jax.lax.map(one, eps_candidates, batch_size=batch), None
 
 
 def _pick_first_best(values, errors):
@@ -168,70 +290,97 @@ def _pick_first_best(values, errors):
   return values[jnp.argmax(tied)]
 
 
-def search_impl(data, gamma, *, learner, num_folds, num_halvings, grid_size, tol=1e-6,
-                max_iterations=1000) -> BandwidthSearch:
-  folds = prepare_folds(data, gamma, num_folds)
-  errors = functools.partial(_errors, folds, gamma=gamma, learner=learner, tol=tol,
+def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_size, tol=1e-6,
+                max_iterations=1000, starts=None):
+  """The §7 search (jit-friendly, no validation) -> (BandwidthSearch, values).
+
+  "optimal": `starts` is None or the `values` of a previous search on data of the same capacity,
+  [2 (L + G), N, F] (grasp ladder, grasp grid, push ladder, push grid), its warm start; else
+  values is None."""
+  folds = prepare_folds(data, gamma, num_folds, with_candidates=target == "optimal")
+  errors = functools.partial(_errors, folds, gamma=gamma, learner=learner, target=target, tol=tol,
                              max_iterations=max_iterations)
   halvings = 2.0 ** -jnp.arange(num_halvings + 1, dtype=jnp.float32)
+  sizes = (num_halvings + 1, grid_size, num_halvings + 1, grid_size)
+  bounds = np.cumsum((0,) + sizes)
+  part = lambda i: None if starts is None else starts[bounds[i]:bounds[i + 1]]
 
-  def refine(ladder, other, column):
+  def refine(ladder, other, column, stage):
     """§7: best of the ladder, then of the grid over [eps*, 2 eps*]."""
     def pairs(values):
       fixed = jnp.full_like(values, other)
       return jnp.stack([values, fixed] if column == 0 else [fixed, values], axis=-1)
 
-    ladder_error = errors(pairs(ladder))
+    ladder_error, ladder_values = errors(pairs(ladder), starts=part(2 * stage))
     coarse = _pick_first_best(ladder, ladder_error)
     grid = jnp.linspace(coarse, 2.0 * coarse, grid_size)
-    grid_error = errors(pairs(grid))
-    return _pick_first_best(grid, grid_error), ladder_error, grid, grid_error
+    grid_error, grid_values = errors(pairs(grid), starts=part(2 * stage + 1))
+    return (_pick_first_best(grid, grid_error), ladder_error, grid, grid_error,
+            (ladder_values, grid_values))
 
   grasp_ladder = folds.xi[0] * halvings
-  eps_grasp, grasp_ladder_error, grasp_grid, grasp_grid_error = refine(grasp_ladder, 0.0, 0)
+  eps_grasp, grasp_ladder_error, grasp_grid, grasp_grid_error, grasp_values = refine(
+      grasp_ladder, 0.0, 0, 0)
   push_ladder = folds.xi[1] * halvings
-  eps_push, push_ladder_error, push_grid, push_grid_error = refine(push_ladder, eps_grasp, 1)
-  return BandwidthSearch(jnp.stack([eps_grasp, eps_push]), folds.xi, grasp_ladder,
-                         grasp_ladder_error, grasp_grid, grasp_grid_error, push_ladder,
-                         push_ladder_error, push_grid, push_grid_error)
+  eps_push, push_ladder_error, push_grid, push_grid_error, push_values = refine(
+      push_ladder, eps_grasp, 1, 1)
+  search = BandwidthSearch(jnp.stack([eps_grasp, eps_push]), folds.xi, grasp_ladder,
+                           grasp_ladder_error, grasp_grid, grasp_grid_error, push_ladder,
+                           push_ladder_error, push_grid, push_grid_error)
+  values = None if target != "optimal" else jnp.concatenate(grasp_values + push_values)
+  return search, values
 
 
-@functools.partial(jax.jit,
-                   static_argnames=("learner", "num_folds", "num_halvings", "grid_size"))
-def _search(data, gamma, learner, num_folds, num_halvings, grid_size):
-  return search_impl(data, gamma, learner=learner, num_folds=num_folds,
-                     num_halvings=num_halvings, grid_size=grid_size)
+@functools.partial(jax.jit, static_argnames=("learner", "target", "num_folds", "num_halvings",
+                                             "grid_size"))
+def _search(data, gamma, learner, target, num_folds, num_halvings, grid_size):
+  return search_impl(data, gamma, learner=learner, target=target, num_folds=num_folds,
+                     num_halvings=num_halvings, grid_size=grid_size)[0]
 
 
-@functools.partial(jax.jit, static_argnames=("learner", "num_folds"))
-def _loso_error(data, eps_candidates, gamma, learner, num_folds):
-  folds = prepare_folds(data, gamma, num_folds)
-  return _errors(folds, eps_candidates, gamma, learner, 1e-6, 1000)
+@functools.partial(jax.jit, static_argnames=("learner", "target", "num_folds"))
+def _loso_error(data, eps_candidates, gamma, learner, target, num_folds):
+  folds = prepare_folds(data, gamma, num_folds, with_candidates=target == "optimal")
+  return _errors(folds, eps_candidates, gamma, learner, target, 1e-6, 1000)[0]
 
 
-def _validate(data, gamma, learner, num_folds):
+def default_target(learner: str) -> str:
+  """The Bellman target of `learner`'s cross-validation: "optimal" for the model, "empirical" for
+  the value-regression baseline (which has no model to be greedy in)."""
+  return "optimal" if learner == "model" else "empirical"
+
+
+def _validate(data, gamma, learner, target, num_folds) -> str:
   checks.check_choice("learner", learner, LEARNERS)
+  target = default_target(learner) if target is None else target
+  checks.check_choice("target", target, TARGETS)
+  if target == "optimal" and learner != "model":
+    raise ValueError(f"target 'optimal' needs the learned model (learner 'model'), got learner "
+                     f"{learner!r}; the value-regression baseline cross-validates 'empirical'.")
   checks.check_positive_int("num_folds", num_folds)
   ds.validate_dataset(data, needs_current_state=False)
   checks.check_gamma(gamma)
+  return target
 
 
 def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "model", gamma=0.5,
-                       num_folds: int = 16):
+                       num_folds: int = 16, target: str | None = None):
   """Leave-one-sequence-out average Bellman error of candidate bandwidths (Boularias §7).
 
   Args:
     data: the Dataset (rows 0 .. t-1 are used).
     eps_candidates: [E, 2] candidate (eps_grasp, eps_push), evaluated with `vmap`.
-    learner: "model" (V_pi_hat by the Bellman solve on the learned model) or
-      "value_regression" (eq. 1 on the empirical returns, §8).
+    learner: "model" (values from the learned model) or "value_regression" (eq. 1 on the
+      empirical returns, §8).
     gamma: discount in [0, 1).
     num_folds: at most this many sequences are held out, one per fold.
+    target: "optimal" (Q* by value iteration; "model" only, its default) or "empirical" (the
+      empirical policy, §7 as printed; the baseline's default). See the module docstring.
 
   Returns:
     [E] the average Bellman errors.
   """
-  _validate(data, gamma, learner, num_folds)
+  target = _validate(data, gamma, learner, target, num_folds)
   if np.ndim(eps_candidates) != 2 or np.shape(eps_candidates)[1] != 2:
     raise ValueError(f"eps_candidates must have shape [E, 2], got {list(np.shape(eps_candidates))}.")
   if checks.is_concrete(eps_candidates):
@@ -239,12 +388,12 @@ def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "mode
     if not np.all(np.isfinite(e)) or np.any(e < 0):
       raise ValueError("eps_candidates must be finite and >= 0.")
   return _loso_error(ds.as_jax(data), jnp.asarray(eps_candidates, jnp.float32),
-                     jnp.asarray(gamma, jnp.float32), learner, num_folds)
+                     jnp.asarray(gamma, jnp.float32), learner, target, num_folds)
 
 
 def loso_bandwidth_search(data: ds.Dataset, *, learner: str = "model", gamma=0.5,
-                          num_folds: int = 16, num_halvings: int = 10,
-                          grid_size: int = 8) -> BandwidthSearch:
+                          num_folds: int = 16, num_halvings: int = 10, grid_size: int = 8,
+                          target: str | None = None) -> BandwidthSearch:
   """Learns (eps_grasp, eps_push) by leave-one-sequence-out cross-validation (Boularias §7).
 
   eps_grasp* minimises the average Bellman error over xi_grasp / 2^n, n = 0 .. num_halvings,
@@ -258,9 +407,10 @@ def loso_bandwidth_search(data: ds.Dataset, *, learner: str = "model", gamma=0.5
     num_folds: at most this many sequences are held out, one per fold.
     num_halvings: the ladder is xi / 2^n for n = 0 .. num_halvings (10 in the paper).
     grid_size: points of the refinement grid, endpoints included.
+    target: the Bellman target, as in `loso_bellman_error`.
   """
-  _validate(data, gamma, learner, num_folds)
+  target = _validate(data, gamma, learner, target, num_folds)
   checks.check_positive_int("num_halvings", num_halvings, minimum=0)
   checks.check_positive_int("grid_size", grid_size, minimum=2)
-  return _search(ds.as_jax(data), jnp.asarray(gamma, jnp.float32), learner, num_folds,
+  return _search(ds.as_jax(data), jnp.asarray(gamma, jnp.float32), learner, target, num_folds,
                  num_halvings, grid_size)

@@ -67,7 +67,7 @@ def action_values(kernel, counts, rewards, terminal, values, gamma):
   return kernel_average(kernel, backed_up_values(rewards, terminal, values, gamma), counts)
 
 
-def policy_model(kernel, counts, rewards, terminal, policy):
+def policy_model_impl(kernel, counts, rewards, terminal, policy):
   """R_pi [N] and T_pi [N, N] of a deterministic policy (Boularias §5)."""
   rows = jnp.arange(kernel.shape[0])
   k_pi = kernel[rows, policy].astype(jnp.float32)  # K_pi(s_i, s_j)
@@ -100,7 +100,7 @@ def policy_iteration_impl(kernel, rewards, terminal, gamma, candidate_mask, stat
   rewards = rewards.astype(jnp.float32)
 
   def evaluate(policy):
-    reward, transition = policy_model(kernel, counts, rewards, terminal, policy)
+    reward, transition = policy_model_impl(kernel, counts, rewards, terminal, policy)
     return bellman.solve(transition, reward, gamma, state_mask, method=solve_method)
 
   # pi_0 is greedy in the immediate reward: improvement from V = 0.
@@ -178,3 +178,36 @@ def policy_iteration(kernel, rewards, terminal, gamma, candidate_mask=None, stat
   return _policy_iteration(kernel, jnp.asarray(rewards, jnp.float32), jnp.asarray(terminal, bool),
                            jnp.asarray(gamma, jnp.float32), candidate_mask, state_mask,
                            max_iterations, solve_method)
+
+
+@jax.jit
+def _policy_model(kernel, rewards, terminal, policy):
+  counts = kernel_matvec(kernel, jnp.ones(kernel.shape[-1], jnp.float32))
+  return policy_model_impl(kernel, counts, rewards, terminal, policy)
+
+
+def policy_model(kernel, rewards, terminal, policy):
+  """The learned model of a policy over U_t (Boularias §5): R_pi = diag(K_pi 1)^-1 K_pi R_hat and
+  T_pi = diag(K_pi T_hat 1)^-1 K_pi T_hat.
+
+  Row i of T_pi is a distribution over the recorded states s_{j+1} that follow the pushes j
+  neighbouring pi(s_i); the rest of the row's mass is the probability of s_F (the neighbours that
+  were grasps, or all of it without a neighbour).
+
+  Args:
+    kernel, rewards, terminal: as in `policy_iteration`.
+    policy: [N] int, pi(s_i) as a candidate index.
+
+  Returns:
+    R_pi [N] and T_pi [N, N].
+  """
+  if np.ndim(kernel) != 3 or np.shape(kernel)[0] != np.shape(kernel)[2]:
+    raise ValueError(f"kernel must have shape [N, K, N], got {list(np.shape(kernel))}.")
+  n, k, _ = np.shape(kernel)
+  checks.check_shape("rewards", rewards, (n,))
+  checks.check_shape("terminal", terminal, (n,))
+  checks.check_shape("policy", policy, (n,))
+  if checks.is_concrete(policy) and np.any((np.asarray(policy) < 0) | (np.asarray(policy) >= k)):
+    raise ValueError(f"policy must hold candidate indices in [0, {k}).")
+  return _policy_model(jnp.asarray(kernel) > 0, jnp.asarray(rewards, jnp.float32),
+                       jnp.asarray(terminal, bool), jnp.asarray(policy, jnp.int32))

@@ -126,6 +126,48 @@ def loso_error(features, types, executed, rewards, terminal, sequence, t, eps, g
   return float(np.mean(errors)) if errors else 0.0
 
 
+def loso_error_optimal(features, types, candidate_mask, executed, rewards, terminal, sequence, t,
+                       eps, gamma, num_folds, sweeps=200):
+  """§7's average Bellman error with the Bellman optimality target: per fold, Q* of the kernel MDP
+  over the candidates of the complete sequences' states, learned from the training transitions by
+  float64 value iteration, residual r_i + gamma max_a Q*(s_{i+1}, a) - Q*(s_i, a_i)."""
+  n, k, _ = features.shape
+  ef = np.asarray([features[i, executed[i]] for i in range(n)], np.float64)
+  et = np.asarray([types[i, executed[i]] for i in range(n)])
+  _, complete = discounted_returns(rewards, terminal, t, gamma)
+  rows = [i for i in range(t) if complete[i]]
+  seqs = sorted({int(sequence[i]) for i in rows})
+  s = len(seqs)
+  held = seqs if s <= num_folds else [(f + 1) * s // num_folds - 1 for f in range(num_folds)]
+  errors = []
+  for h in held:
+    test = [i for i in rows if sequence[i] == h]
+    train = [j for j in rows if sequence[j] != h]
+    w = np.zeros((n, k, n))
+    for i in rows:
+      for a in range(k):
+        if not candidate_mask[i, a]:
+          continue
+        for j in train:
+          d = 0.0 if (i == j and a == executed[i]) else np.linalg.norm(
+              np.float64(features[i, a]) - ef[j])
+          if types[i, a] == et[j] and d <= eps[types[i, a]]:
+            w[i, a, j] = 1.0
+    counts = w.sum(-1)
+    v = np.zeros(n)
+    for _ in range(sweeps):
+      nxt = np.append(v[1:], 0.0)
+      backup = rewards + gamma * np.where(terminal, 0.0, nxt)
+      q = np.where(counts > 0, (w * backup).sum(-1) / np.maximum(counts, 1), 0.0)
+      v = np.array([max((q[i, a] for a in range(k) if candidate_mask[i, a]), default=0.0)
+                    if i in rows else 0.0 for i in range(n)])
+    nxt = np.append(v[1:], 0.0)
+    err = [(rewards[i] + (0.0 if terminal[i] else gamma * nxt[i]) - q[i, executed[i]]) ** 2
+           for i in test]
+    errors.append(np.mean(err))
+  return float(np.mean(errors)) if errors else 0.0
+
+
 def candidate_kernel(features, types, candidate_mask, executed, t, eps):
   """kernel[i, k, j] for states i <= t, candidates k, recorded transitions j < t (§5)."""
   n, k, _ = features.shape

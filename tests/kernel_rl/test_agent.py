@@ -5,6 +5,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 import pytest
 
@@ -105,3 +106,93 @@ def test_agent_bad_input(tmp_path):
   np.savez(tmp_path / "other.npz", meta=np.asarray('{"format": "x"}'))
   with pytest.raises(ValueError, match="not a kernel_rl agent file"):
     kr.KernelRLAgent.load(tmp_path / "other.npz")
+
+
+class _CompileCounter:
+  """Counts XLA backend compilations (a public jax.monitoring event) inside a `with` block."""
+
+  def __enter__(self):
+    self.count = 0
+    self._listener = lambda name, *_, **__: setattr(
+        self, "count", self.count + (name == "/jax/core/compile/backend_compile_duration"))
+    jax.monitoring.register_event_duration_secs_listener(self._listener)
+    return self
+
+  def __exit__(self, *exc):
+    jax.monitoring.unregister_event_duration_listener(self._listener)
+
+
+@pytest.mark.parametrize("learner", kr.LEARNERS)
+def test_lists_agent_decides_as_the_dense_kernel(rng, learner):
+  """Each step of the incremental lists (one state, one transition at a time) and the warm-started
+  value iteration against today's dense decision on the same data, on fresh random worlds."""
+  env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F)
+  agent = kr.KernelRLAgent(F, K, learner=learner, initial_capacity=24, seed=int(rng.integers(99)))
+  for _ in range(20):
+    features, types = env.candidates()
+    key = jax.random.fold_in(jax.random.key(agent.config["seed"]), agent.t)
+    eps = agent.eps.copy()
+    action = agent.choose(features, types)
+    data = jax.tree.map(np.array, agent.dataset)  # copies: the agent donates its buffers
+    dense = kr.decide(data, eps, key, learner=learner)
+    got = agent.last_decision
+    np.testing.assert_array_equal(np.asarray(got.counts), np.asarray(dense.counts))
+    np.testing.assert_allclose(np.asarray(got.q), np.asarray(dense.q), atol=2e-5)
+    scores = np.sort(np.asarray(dense.scores)[np.isfinite(dense.scores)])
+    if np.any(np.isposinf(dense.scores)) or len(scores) < 2 or scores[-1] - scores[-2] > 1e-4:
+      assert action == int(dense.action)
+    agent.observe(*env.step(action))
+  lists = agent.neighbours
+  want = kr.neighbour_lists(jax.tree.map(np.array, agent.dataset), lists.width)
+  np.testing.assert_array_equal(np.asarray(lists.sq_dist)[: agent.t + 1],
+                                np.asarray(want.sq_dist)[: agent.t + 1])
+  np.testing.assert_array_equal(np.asarray(lists.index)[: agent.t + 1],
+                                np.asarray(want.index)[: agent.t + 1])
+
+
+def test_nothing_compiles_after_the_first_decision():
+  env = toy_clutter.ToyClutter(5, K, F)
+  agent = kr.KernelRLAgent(F, K, initial_capacity=16, seed=1)
+  features, types = env.candidates()
+  agent.observe(*env.step(agent.choose(features, types)))  # compiles everything
+  with _CompileCounter() as counter:
+    toy_clutter.run(agent, env, 14)
+  assert counter.count == 0
+
+
+def test_from_history_continues_like_the_agent_that_recorded_it():
+  env = toy_clutter.ToyClutter(9, K, F)
+  recorded = kr.KernelRLAgent(**AGENT)
+  toy_clutter.run(recorded, env, 12)
+  rebuilt = kr.KernelRLAgent.from_history(recorded.history(), eps=recorded.eps, **AGENT)
+  _same_history(recorded, rebuilt)
+  t = recorded.t
+  for name in ("index", "sq_dist"):
+    np.testing.assert_array_equal(np.asarray(getattr(rebuilt.neighbours, name))[:t],
+                                  np.asarray(getattr(recorded.neighbours, name))[:t])
+  features, types = env.candidates()
+  key = jax.random.key(11)
+  assert rebuilt.choose(features, types, key=key) == recorded.choose(features, types, key=key)
+  np.testing.assert_allclose(np.asarray(rebuilt.last_decision.q),
+                             np.asarray(recorded.last_decision.q), atol=2e-5)
+
+
+def test_search_window_keeps_the_latest_whole_sequences(rng):
+  """The windowed search equals the full search on the latest sequences cut out by hand."""
+  env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F)
+  full = kr.KernelRLAgent(F, K, initial_capacity=48, retune_every=0, seed=2)
+  toy_clutter.run(full, env, 40)
+  window = 17
+  h = full.history()
+  starts = [i for i in range(full.t) if i == 0 or h["terminal"][i - 1]]
+  start = min(i for i in starts if i >= full.t - window)
+  cut = {name: x[start:] for name, x in h.items()}
+  cut["sequence"] = cut["sequence"] - cut["sequence"][0]
+  small = kr.KernelRLAgent.from_history(cut, feature_dim=F, num_candidates=K,
+                                        initial_capacity=full.t - start + 1)
+  windowed = kr.KernelRLAgent.from_history(h, feature_dim=F, num_candidates=K,
+                                           initial_capacity=full.t + 1, search_window=window)
+  want, got = small.retune(), windowed.retune()
+  np.testing.assert_allclose(np.asarray(got.eps), np.asarray(want.eps), rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(got.push_ladder_error), np.asarray(want.push_ladder_error),
+                             rtol=1e-4, atol=1e-7)

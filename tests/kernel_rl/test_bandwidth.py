@@ -7,18 +7,36 @@ import kernel_rl as kr
 import kernel_rl_reference as ref
 
 
-@pytest.mark.parametrize("learner", kr.LEARNERS)
-def test_loso_error_matches_reference(rng, learner):
+@pytest.mark.parametrize("learner, target", [("model", "empirical"), ("model", "optimal"),
+                                             ("value_regression", "empirical")])
+def test_loso_error_matches_reference(rng, learner, target):
   for _ in range(3):
     n = int(rng.integers(12, 28))
     a = ref.random_arrays(rng, n, 3, 3, t=int(rng.integers(n // 2, n + 1)))
     data = kr.make_dataset(**a)
     eps = np.stack([ref.random_eps(rng, 0, 10) for _ in range(4)] + [np.zeros(2, np.float32)])
     num_folds = int(rng.choice([2, 3, 64]))
-    got = np.asarray(kr.loso_bellman_error(data, eps, learner=learner, num_folds=num_folds))
-    want = [ref.loso_error(a["features"], a["types"], a["executed"], a["rewards"], a["terminal"],
-                           a["sequence"], int(a["t"]), e, 0.5, learner, num_folds) for e in eps]
+    got = np.asarray(kr.loso_bellman_error(data, eps, learner=learner, num_folds=num_folds,
+                                           target=target))
+    if target == "optimal":
+      want = [ref.loso_error_optimal(a["features"], a["types"], a["candidate_mask"], a["executed"],
+                                     a["rewards"], a["terminal"], a["sequence"], int(a["t"]), e,
+                                     0.5, num_folds) for e in eps]
+    else:
+      want = [ref.loso_error(a["features"], a["types"], a["executed"], a["rewards"],
+                             a["terminal"], a["sequence"], int(a["t"]), e, 0.5, learner,
+                             num_folds) for e in eps]
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+
+
+def test_model_default_target_is_optimal(rng):
+  a = ref.random_arrays(rng, 20, 3, 3, t=19)
+  data = kr.make_dataset(**a)
+  eps = np.stack([ref.random_eps(rng, 0, 10) for _ in range(3)])
+  np.testing.assert_array_equal(kr.loso_bellman_error(data, eps),
+                                kr.loso_bellman_error(data, eps, target="optimal"))
+  with pytest.raises(ValueError, match="needs the learned model"):
+    kr.loso_bellman_error(data, eps, learner="value_regression", target="optimal")
 
 
 def _clustered_episodes(rng, num_episodes=40, f=4, spread=0.05):
@@ -95,8 +113,9 @@ def test_search_follows_the_paper_schedule(rng):
   assert float(s.eps[0]) in np.asarray(s.grasp_grid).tolist()
   assert float(s.eps[1]) in np.asarray(s.push_grid).tolist()
   # stage 1 is run with eps_push = 0: its errors equal loso_bellman_error at (ladder, 0)
+  # (up to the value iteration's tolerance: the search warm-starts it from other candidates)
   direct = kr.loso_bellman_error(data, np.stack([s.grasp_ladder, np.zeros(11)], -1))
-  np.testing.assert_allclose(direct, s.grasp_ladder_error, rtol=1e-5, atol=1e-7)
+  np.testing.assert_allclose(direct, s.grasp_ladder_error, rtol=1e-4, atol=1e-6)
 
 
 def test_bandwidth_bad_input(rng):

@@ -44,6 +44,24 @@ def test_policy_iteration_matches_brute_force(rng, method):
     np.testing.assert_allclose(q[np.arange(n), policy][smask], best[smask], atol=2e-5)
 
 
+def test_policy_model_rows_are_distributions_over_successors_and_s_F(rng):
+  """T_pi's rows (§5): non-negative, mass on the successors of the push neighbours, the rest is
+  s_F; against the entry-by-entry reference."""
+  for _ in range(6):
+    n = int(rng.integers(3, 9))
+    kernel, rewards, terminal, _, _ = _random_kernel_mdp(rng, n=n, k=3)
+    policy = rng.integers(0, 3, n)
+    r_pi, t_pi = (np.asarray(x) for x in kr.policy_model(kernel, rewards, terminal, policy))
+    want_r, want_t = ref.policy_model(kernel, rewards, terminal, policy, np.ones(n, bool))
+    np.testing.assert_allclose(r_pi, want_r, atol=1e-6)
+    np.testing.assert_allclose(t_pi, want_t, atol=1e-6)
+    row = kernel[np.arange(n), policy].astype(float)
+    to_successor = row * (~terminal & (np.arange(n) + 1 < n))
+    share = np.where(row.sum(1) > 0, to_successor.sum(1) / np.maximum(row.sum(1), 1), 0.0)
+    assert np.all(t_pi >= 0)
+    np.testing.assert_allclose(t_pi.sum(1), share, atol=1e-6)  # 1 - P(s_F)
+
+
 def test_unknown_action_has_value_zero():
   # the only candidate of state 0 has no neighbour: reward 0, then s_F
   kernel = np.zeros((2, 1, 2), bool)
