@@ -19,19 +19,14 @@ of the physics state, so it is shared by every backend. A backend provides
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
-import io
 
 import jax
 import jax.numpy as jnp
 import mujoco
 from flax import struct
 
-# mujoco.mjx prints "Failed to import warp" on import when warp-lang is absent; that is only news to
-# someone who asked for the warp backend, who gets a clear error from `WarpPhysics` instead.
-with contextlib.redirect_stdout(io.StringIO()):
-  from mujoco import mjx
+from mujoco import mjx  # first imported, silently, by mjx_envs/__init__.py
 
 from mjx_envs.native import NativePhysics
 

@@ -1,5 +1,9 @@
 """The functional env API: registry errors, jit(vmap(step)), and fresh random auto-resets."""
 
+import pathlib
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -157,3 +161,23 @@ def test_every_task_default_config_is_of_its_declared_types():
     values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
     assert options.typed(type(config), values) == values, task
     config.validate()
+
+
+def test_no_warp_message_without_warp_lang():
+  """Without warp-lang every start printed MJX's "Failed to import warp" (issue 17, item 11): the
+  import and a native env now say nothing, and only asking for backend="warp" fails, saying what to
+  install. warp-lang is hidden from a fresh interpreter (None in sys.modules)."""
+  code = (
+      "import sys; sys.modules['warp'] = None\n"
+      "import mjx_envs, ppo, clutter, kernel_rl\n"
+      "mjx_envs.make('reach_random_cube', backend='native')\n"
+      "try:\n"
+      "  mjx_envs.make('reach_random_cube', backend='warp')\n"
+      "except ValueError as e:\n"
+      "  print('ERROR:', e)\n"
+  )
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                       cwd=pathlib.Path(__file__).parents[2])
+  assert out.returncode == 0, out.stderr[-3000:]
+  assert "Failed to import" not in out.stdout + out.stderr, out.stdout + out.stderr
+  assert out.stdout.startswith("ERROR: backend 'warp' needs the warp-lang package"), out.stdout
