@@ -25,8 +25,9 @@ def trainer():
 
 
 def _assert_trees_close(a, b, atol):
+  # rtol 1e-6 besides atol: per-episode sums reach ~20, where one float32 ulp is 1.9e-6.
   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-    np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=atol, rtol=0)
+    np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=atol, rtol=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +102,9 @@ def test_episode_metrics_sum_each_term_over_finished_episodes(grid_run):
 
 
 def _late_metrics(config):
-  """point_reach with rewards x 1000, 40k steps: every metric averaged over the last 10 updates."""
+  """point_reach with rewards x 1000, 60k steps: every metric averaged over the last 10 updates."""
   env = mjx_envs.make("point_reach")
-  trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, num_minibatches=8, **config), total_steps=40_000)
+  trainer = ppo.make_train(env, ppo.PPOConfig(num_envs=16, num_minibatches=8, **config), total_steps=60_000)
   _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(1), ppo.HParams(learning_rate=1e-3, reward_scale=1000.0))
   return {k: float(np.nanmean(np.asarray(v)[-10:])) for k, v in metrics.items()}
 
