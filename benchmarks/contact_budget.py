@@ -129,7 +129,8 @@ def main(argv=None):
   from mjx_envs.tasks.base import PandaTask  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
-  names = args.tasks or [n for n in mjx_envs.registered() if not n.startswith("vision")]
+  names = args.tasks or [n for n in mjx_envs.registered()  # the Panda tasks (with a physics backend)
+                         if not n.startswith("vision") and hasattr(mjx_envs.default_config(n), "backend")]
   rows = []
   for name in names:
     env = mjx_envs.make(name, backend="native")

@@ -5,7 +5,7 @@
 
 Both train the same env (our task on the native backend: ours inside its one compiled program, SB3
 through `mjx_envs.interop.sb3.SB3VecEnv`, one jitted `BatchedEnv.step` per vector step) with the same
-settings (`ppo.sb3.ppo_kwargs`: rollout, minibatch size, epochs, losses, 2 x 64 tanh networks, running
+settings (`mjx_envs.interop.sb3.ppo_kwargs`: rollout, minibatch size, epochs, losses, 2 x 64 tanh networks, running
 observation normalisation) for the same number of env steps; rewards are scaled in the task
 (`--reward-factor` x every reward_scales entry), which both see. Reported per trainer: compile time
 apart (ours: building and XLA-compiling the training program; SB3: the adapter's jitted reset and
@@ -134,7 +134,7 @@ class SB3:
     import numpy as np  # pylint: disable=import-outside-toplevel
     import stable_baselines3  # pylint: disable=import-outside-toplevel
 
-    from ppo import sb3  # pylint: disable=import-outside-toplevel
+    from mjx_envs.interop import sb3  # pylint: disable=import-outside-toplevel
 
     self.steps_per_chunk = steps_per_chunk
     self.venv = sb3.make_vec_env(cfg.task, config, **options)

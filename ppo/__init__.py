@@ -4,11 +4,8 @@
     state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0), ppo.HParams(ent_coef=0.01))
 
     ppo.run_sweep(ppo.SweepConfig(task="point_reach", ent_coefs=(0.0, 0.01), seeds=4, out=...))
-
-Importing `ppo` registers its toy task `point_reach` with `mjx_envs`.
 """
 
-from ppo import toy_envs  # registers point_reach
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_config, validate_hparams
 from ppo.evaluate import Policy, evaluate, evaluate_grid
 from ppo.evaluate import load as load_policy
@@ -47,7 +44,6 @@ __all__ = [
     "run_sweep",
     "stack_hparams",
     "summarize",
-    "toy_envs",
     "validate_config",
     "validate_hparams",
 ]

@@ -65,6 +65,11 @@ class PPOConfig:
     """`n_steps`, or its default of five episodes."""
     return 5 * int(episode_length) if self.n_steps is None else int(self.n_steps)
 
+  def validate(self, episode_length: int) -> None:
+    """`validate_config(self, episode_length)`: raises ValueError naming the field if this config
+    cannot be compiled for a task of `episode_length` steps."""
+    validate_config(self, episode_length)
+
 
 @struct.dataclass
 class HParams:

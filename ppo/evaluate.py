@@ -17,7 +17,7 @@ import numpy as np
 from flax import serialization
 
 import mjx_envs
-from ppo import checkpoint, normalization
+from ppo import acting, checkpoint, normalization
 from ppo.networks import NATURE_CNN, Networks, PolicyParams, env_action, make_networks
 
 
@@ -64,28 +64,31 @@ def load(path: str | os.PathLike) -> Policy:
 
 def episode_statistics(env: mjx_envs.Env, act: Callable[[jax.Array], jax.Array], key: jax.Array,
                        num_episodes: int) -> dict[str, jax.Array]:
-  """Runs `num_episodes` fresh episodes of `act` side by side to their first end (traceable).
+  """Runs `num_episodes` fresh episodes of `act` (observations [N, D] -> actions [N, A]) side by side to
+  their first end (traceable; `ppo.acting.generate_unroll`, the rollout of training).
 
   Returns:
     [] success_rate, mean_return and mean_length over the episodes, and physics_overflow: the
     transitions whose contacts overflowed the physics' buffers (warp backend; 0 elsewhere).
   """
   state = jax.vmap(env.reset)(jax.random.split(key, num_episodes))
+  policy = lambda carry, obs, _: (act(obs), None)
 
-  def step(carry, _):
-    state, running, episode_return, length, success, overflow = carry
-    state = jax.vmap(env.step)(state, act(state.obs))
+  def record(carry, transition):
+    running, episode_return, length, success, overflow = carry
+    state = transition.next_state
     episode_return = episode_return + running * state.reward
     length = length + running
     success = jnp.where(running * state.done > 0, state.metrics["success"], success)
     overflow = overflow + running * state.metrics.get("physics_overflow", jnp.zeros(num_episodes))
     running = running * (1.0 - state.done)
-    return (state, running, episode_return, length, success, overflow), None
+    return (running, episode_return, length, success, overflow), None
 
   zeros = jnp.zeros(num_episodes)
-  carry = (state, jnp.ones(num_episodes), zeros, zeros, zeros, zeros)
-  (_, _, episode_return, length, success, overflow), _ = jax.lax.scan(step, carry, None,
-                                                                      length=env.episode_length)
+  carry = (jnp.ones(num_episodes), zeros, zeros, zeros, zeros)
+  # No auto-reset: an episode's env steps on after its end, its transitions no longer counted.
+  _, carry, _ = acting.generate_unroll(jax.vmap(env.step), state, policy, record, carry, key, env.episode_length)
+  _, episode_return, length, success, overflow = carry
   return {"success_rate": success.mean(), "mean_return": episode_return.mean(), "mean_length": length.mean(),
           "physics_overflow": overflow.sum()}
 

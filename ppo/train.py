@@ -23,7 +23,7 @@ import optax
 from flax import struct
 
 import mjx_envs
-from ppo import normalization
+from ppo import acting, normalization
 from ppo.config import HParams, PPOConfig, as_traced, validate_config
 from ppo.losses import gae, ppo_loss
 from ppo.networks import (
@@ -220,21 +220,23 @@ def make_train(
   def collect(state: TrainState, hparams: HParams, key: jax.Array):
     """`n_steps` steps of every env under the current policy -> (state, Rollout, episode sums)."""
 
-    def step(carry, step_key):
-      env_state, obs_stats, return_stats, discounted, episode_return, episode_length, episode_metrics, sums = carry
-      obs = normalize_obs(obs_stats, env_state.obs)
+    def policy(carry, raw_obs, step_key):
+      obs = normalize_obs(carry["obs_stats"], raw_obs)
       mean, log_std = networks.policy(state.params, obs)
       action, log_prob = sample_action(step_key, mean, log_std)
-      next_state = batched_env.step(env_state, env_action(action))
+      return env_action(action), {"obs": obs, "action": action, "log_prob": log_prob}
+
+    def record(carry, transition):
+      obs, next_state = transition.extras["obs"], transition.next_state
       # As VecNormalize: merge each newly received (post-reset) observation batch, then normalise it and
       # the finished episodes' final observations with the same statistics.
-      obs_stats = update_obs_stats(obs_stats, next_state.obs)
+      obs_stats = update_obs_stats(carry["obs_stats"], next_state.obs)
       next_obs = normalize_obs(obs_stats, next_state.info["final_obs"])
 
-      episode_return = episode_return + next_state.reward
-      episode_length = episode_length + 1.0
-      episode_metrics = {k: v + next_state.metrics[k] for k, v in episode_metrics.items()}
-      done = next_state.done
+      episode_return = carry["episode_return"] + next_state.reward
+      episode_length = carry["episode_length"] + 1.0
+      episode_metrics = {k: v + next_state.metrics[k] for k, v in carry["episode_metrics"].items()}
+      done, sums = next_state.done, carry["sums"]
       sums = {
           "episodes": sums["episodes"] + done.sum(),
           "return": sums["return"] + (done * episode_return).sum(),
@@ -247,33 +249,36 @@ def make_train(
       }
       episode_metrics = {k: v * (1 - done) for k, v in episode_metrics.items()}
       reward = next_state.reward * hparams.reward_scale
+      return_stats, discounted = carry["return_stats"], carry["discounted"]
       if config.normalize_returns:
         return_stats, discounted, reward = normalization.scale_rewards(
             return_stats, discounted, reward, done, hparams.gamma)
-      carry = (next_state, obs_stats, return_stats, discounted, episode_return * (1 - done),
-               episode_length * (1 - done), episode_metrics, sums)
-      transition = Rollout(
-          obs, action, log_prob, reward, done, next_state.truncated,
+      carry = {"obs_stats": obs_stats, "return_stats": return_stats, "discounted": discounted,
+               "episode_return": episode_return * (1 - done), "episode_length": episode_length * (1 - done),
+               "episode_metrics": episode_metrics, "sums": sums}
+      rollout = Rollout(
+          obs, transition.extras["action"], transition.extras["log_prob"], reward, done, next_state.truncated,
           value_of(state.params, state.value_stats, obs), value_of(state.params, state.value_stats, next_obs),
       )
-      return carry, transition
+      return carry, rollout
 
     sums = {k: jnp.zeros(()) for k in ("episodes", "return", "length", "success", "overflow")}
     sums["terms"] = {k: jnp.zeros(()) for k in state.episode_metrics}
-    carry = (state.env_state, state.obs_stats, state.return_stats, state.discounted_return,
-             state.episode_return, state.episode_length, state.episode_metrics, sums)
-    carry, rollout = jax.lax.scan(step, carry, jax.random.split(key, n_steps))
-    env_state, obs_stats, return_stats, discounted, episode_return, episode_length, episode_metrics, sums = carry
+    carry = {"obs_stats": state.obs_stats, "return_stats": state.return_stats,
+             "discounted": state.discounted_return, "episode_return": state.episode_return,
+             "episode_length": state.episode_length, "episode_metrics": state.episode_metrics, "sums": sums}
+    env_state, carry, rollout = acting.generate_unroll(batched_env.step, state.env_state, policy, record, carry,
+                                                       key, n_steps)
     state = state.replace(
         env_state=env_state,
-        obs_stats=obs_stats,
-        return_stats=return_stats,
-        discounted_return=discounted,
-        episode_return=episode_return,
-        episode_length=episode_length,
-        episode_metrics=episode_metrics,
+        obs_stats=carry["obs_stats"],
+        return_stats=carry["return_stats"],
+        discounted_return=carry["discounted"],
+        episode_return=carry["episode_return"],
+        episode_length=carry["episode_length"],
+        episode_metrics=carry["episode_metrics"],
     )
-    return state, rollout, sums
+    return state, rollout, carry["sums"]
 
   def loss_fn(params: PolicyParams, minibatch: dict[str, jax.Array], hparams: HParams):
     """The PPO loss of a minibatch; under `normalize_values` its values and targets are standardised."""

@@ -6,7 +6,7 @@ env code. Needs the `[sb3]` extra.
         --n-steps 60 --num-minibatches 4 --task-options '{"backend": "native"}' --out runs/sb3_reach
 
 `--num-envs`, `--n-steps`, `--n-epochs`, `--num-minibatches`, `--ent-coef`, ... mean what they mean
-for scripts/sweep.py (`ppo.sb3.ppo_kwargs` maps them onto SB3's arguments; the thesis
+for scripts/sweep.py (`mjx_envs.interop.sb3.ppo_kwargs` maps them onto SB3's arguments; the thesis
 used one env and n_steps = 5 episodes). Writes `<out>/model.zip` (and `vecnormalize.pkl` with the
 observation statistics) and prints one JSON line: env steps, wall-clock, env steps/s, and the
 deterministic policy's success rate on `--eval-envs` fresh episodes.
@@ -59,7 +59,7 @@ def main(cfg: SB3Config) -> None:
   from stable_baselines3 import PPO  # pylint: disable=import-outside-toplevel
 
   from mjx_envs.interop import gym_env  # pylint: disable=import-outside-toplevel
-  from ppo import sb3  # pylint: disable=import-outside-toplevel
+  from mjx_envs.interop import sb3  # pylint: disable=import-outside-toplevel
 
   options = json.loads(cfg.task_options)
   episode_length = mjx_envs.make(cfg.task, **options).episode_length

@@ -3,7 +3,8 @@
 Each module imports its optional dependency on import, so import the one you need:
 
   `mjx_envs.interop.gym_env`    our tasks as Gymnasium `Env` and `VectorEnv` (extra `[gym]`)
-  `mjx_envs.interop.sb3`        the vector env as a Stable-Baselines3 `VecEnv` (extra `[sb3]`)
+  `mjx_envs.interop.sb3`        the vector env as a Stable-Baselines3 `VecEnv`, and SB3's PPO with
+                                the settings of one of our `ppo` runs (extra `[sb3]`)
   `mjx_envs.interop.brax_env`   our tasks as Brax envs for `brax.training`, and Brax / MuJoCo
                                 Playground envs as our `Env` for `ppo` (brax is a dependency)
 """

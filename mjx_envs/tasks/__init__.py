@@ -7,11 +7,13 @@
   random_cube          reach_random_cube, grasp_random_cube                   (eqs 3.14-3.17)
   isolation            object_isolation                                       (thesis §1.1's goal)
   vision               vision_extraction_{any,grasp}                          (§3.3, camera images)
+  point_reach          point_reach                                            (a pure-JAX point mass, for tests)
 """
 
 from mjx_envs.tasks import distractors  # noqa: F401
 from mjx_envs.tasks import extraction  # noqa: F401
 from mjx_envs.tasks import isolation  # noqa: F401
+from mjx_envs.tasks import point_reach  # noqa: F401
 from mjx_envs.tasks import random_cube  # noqa: F401
 from mjx_envs.tasks import remove_from_zone  # noqa: F401
 from mjx_envs.tasks import slide  # noqa: F401

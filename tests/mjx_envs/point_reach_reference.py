@@ -1,8 +1,8 @@
-"""A NumPy model of `ppo.toy_envs.PointReach`, the independent reference of the adapter tests."""
+"""A NumPy model of `mjx_envs.tasks.point_reach.PointReach`, the independent reference of the adapter tests."""
 
 import numpy as np
 
-from ppo.toy_envs import PointReachConfig
+from mjx_envs.tasks.point_reach import PointReachConfig
 
 # Short episodes and a wide success radius: both episode ends happen often in a few steps.
 OPTIONS = {"episode_length": 4, "success_radius": 0.3}

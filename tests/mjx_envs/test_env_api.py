@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 import mjx_envs
-import ppo  # noqa: F401  (registers point_reach)
 
 
 def test_unknown_task_name_lists_the_registered_ones():

@@ -5,8 +5,8 @@ import gymnasium  # in the [test] extra, so that CI exercises the adapter
 import numpy as np
 import pytest
 
-import ppo  # registers point_reach
 from mjx_envs.interop.gym_env import GymEnv, GymVectorEnv
+from mjx_envs.tasks import point_reach
 from point_reach_reference import OPTIONS, point_reach_step
 
 EPISODE_LENGTH = OPTIONS["episode_length"]
@@ -131,7 +131,7 @@ def test_vector_env_follows_gymnasiums_sync_vector_env(mode):
   """Episode ends, observations, rewards and every info key and mask (final_obs, final_info, _final_info
   under SAME_STEP; the reset step under NEXT_STEP) as Gymnasium's SyncVectorEnv gives them, and the
   observations against the NumPy model (issue 17, item 3: no final_info, and no NEXT_STEP mode)."""
-  num_envs, config = 4, ppo.toy_envs.PointReachConfig(**STEERED)
+  num_envs, config = 4, point_reach.PointReachConfig(**STEERED)
   ours = GymVectorEnv("point_reach", num_envs, autoreset_mode=mode, **STEERED)
   assert ours.metadata["autoreset_mode"] == mode
   reference = gymnasium.vector.SyncVectorEnv([lambda: GymEnv("point_reach", **STEERED)] * num_envs,

@@ -7,7 +7,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from mjx_envs.interop.sb3 import SB3VecEnv  # noqa: E402
-import ppo  # noqa: E402,F401  (registers point_reach)
+import ppo  # noqa: E402
 from point_reach_reference import OPTIONS, point_reach_step  # noqa: E402
 
 EPISODE_LENGTH = OPTIONS["episode_length"]
@@ -65,7 +65,7 @@ def test_ppo_kwargs_build_sb3s_ppo_with_our_settings():
   import jax
   from stable_baselines3 import PPO
 
-  from ppo import sb3
+  from mjx_envs.interop import sb3
 
   config = ppo.PPOConfig(num_envs=6, n_steps=10, n_epochs=3, num_minibatches=5, hidden_sizes=(32, 16))
   hparams = ppo.HParams(ent_coef=0.01, clip_range=0.1, log_std_init=-0.5, learning_rate=1e-3)

@@ -80,7 +80,7 @@ def random_actions(seed):
   return lambda env, state, e: rng.uniform(-1.0, 1.0, env.action_size)
 
 
-# The Panda tasks (every registered task with a physics backend; ppo's toy point_reach has none).
+# The Panda tasks (every registered task with a physics backend; the toy point_reach has none).
 PANDA_TASKS = [n for n in mjx_envs.registered() if hasattr(mjx_envs.default_config(n), "backend")]
 
 

@@ -511,7 +511,7 @@ def test_every_term_has_a_scale_and_sizes_are_as_documented():
              "extraction_distractors_a": 80, "extraction_distractors_b": 80,
              "extraction_distractors_random": 80, "reach_random_cube": 60, "grasp_random_cube": 60,
              "object_isolation": 150, "vision_extraction_any": 50, "vision_extraction_grasp": 50}
-  # `import ppo` (other test modules of the same session) registers its toy task `point_reach` too.
+  # Every thesis task: all but the toy `point_reach`.
   thesis_tasks = [name for name in mjx_envs.registered() if name != "point_reach"]
   assert sorted(sizes) == thesis_tasks
   for name in thesis_tasks:

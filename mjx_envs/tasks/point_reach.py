@@ -1,9 +1,9 @@
-"""A small, fast pure-JAX task for developing and testing the trainer: `point_reach`.
+"""A small, fast pure-JAX task for developing and testing trainers and adapters: `point_reach`.
 
 A point mass in the square [-arena, arena]^2 is driven by a velocity action towards a target drawn
 uniformly at random; the episode terminates on success (distance below `success_radius`) and is
-truncated at `episode_length` steps. It implements `mjx_envs.Env`, so the trainer treats it exactly
-as it treats the MJX Panda tasks.
+truncated at `episode_length` steps. It implements `mjx_envs.Env`, so a trainer treats it exactly
+as it treats the MJX Panda tasks; it has no physics backend.
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-import mjx_envs
+from mjx_envs.core import Env, State, check_action
 from mjx_envs.options import require
+from mjx_envs.registry import register
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +51,8 @@ class PointMass:
   target: jax.Array
 
 
-@mjx_envs.register("point_reach", PointReachConfig)
-class PointReach(mjx_envs.Env):
+@register("point_reach", PointReachConfig)
+class PointReach(Env):
   """Reach a random target with a 2-D point mass; obs = [pos, target - pos] (4)."""
 
   def __init__(self, config: PointReachConfig):
@@ -62,7 +63,7 @@ class PointReach(mjx_envs.Env):
   action_size = property(lambda self: 2)
   episode_length = property(lambda self: self.config.episode_length)
 
-  def reset(self, key: jax.Array) -> mjx_envs.State:
+  def reset(self, key: jax.Array) -> State:
     key, pos_key, target_key = jax.random.split(key, 3)
     arena = self.config.arena
     data = PointMass(
@@ -72,10 +73,10 @@ class PointReach(mjx_envs.Env):
     zero = jnp.zeros(())
     metrics = {"progress": zero, "success_bonus": zero, "success": zero, "distance": self._distance(data)}
     info = {"step": jnp.zeros((), jnp.int32), "rng": key}
-    return mjx_envs.State(data, self._observation(data), zero, zero, zero, metrics, info)
+    return State(data, self._observation(data), zero, zero, zero, metrics, info)
 
-  def step(self, state: mjx_envs.State, action: jax.Array) -> mjx_envs.State:
-    mjx_envs.check_action(action, self.action_size)
+  def step(self, state: State, action: jax.Array) -> State:
+    check_action(action, self.action_size)
     cfg = self.config
     action = jnp.clip(action, -1.0, 1.0)
     pos = jnp.clip(state.data.pos + cfg.max_speed * action, -cfg.arena, cfg.arena)

@@ -1,12 +1,21 @@
 """The point_reach task: API shapes, termination on success, truncation at the time limit."""
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import mjx_envs
-import ppo  # noqa: F401  (registers point_reach)
+
+
+def test_mjx_envs_registers_it_and_no_trainer_is_imported():
+  """The task suite registers its own toy task: importing `mjx_envs` alone gives it, without `ppo`."""
+  code = "import sys, mjx_envs; print('point_reach' in mjx_envs.registered(), 'ppo' in sys.modules)"
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+  assert out.split() == ["True", "False"]
 
 
 def test_shapes_and_registry():
