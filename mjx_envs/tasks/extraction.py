@@ -7,8 +7,10 @@ every episode. "In the zone" is the cube centre's (x, y) inside the disc (`commo
 zone centre of eq. 3.15 is the point (0.5, 0, h) at the resting cube's centre height h, so that
 d_CubeFromCenter starts at 0.
 
-Constants the thesis leaves open, in the configs: alpha = 1 (eq. 3.14) and beta = 10 (eq. 3.15), so
-that the grasped cube at the zone's edge (1.2 per step) outweighs hovering on the cube (at most 1).
+Constants the thesis leaves open, in the configs: alpha = 10 (eq. 3.14) and beta = 10 (eq. 3.15). With
+alpha = 1 the approach term, 1/(100 d + 1) ~ 0.02 at the start's d ~ 0.5 m, was too weak for the TCP to
+find the cube (docs/tasks.md has the measurement). Hovering on the cube pays at most alpha = 10 per step;
+carrying it grasped keeps that term and adds beta d(cube, zone centre) (1.2 per step at the zone's edge).
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
 """Reach / reach-and-grasp a randomly positioned cube (thesis §3.3, "Reach and grasp a randomly
 positioned cube"): the grasp-extraction task's design and rewards (eqs 3.14-3.17) with a cube placed
-at random each episode, and success on proximity (reach) or on a grasp (grasp).
+at random each episode, and success on proximity (reach) or on a grasp (grasp). Reach keeps alpha = 1
+of eq. 3.14 (it learned with it, and its success bonus rewards the approach); grasp uses grasp
+extraction's 10.
 
 The thesis has no zone in these tasks; here the zone of eq. 3.15 is centred on the cube's initial
 position, so the grasped-cube term rewards carrying it away exactly as in grasp extraction.
@@ -30,7 +32,7 @@ class RandomCubeConfig(PandaTaskConfig):
   """Gripper (TCP) to cube-centre distance [m] that counts as reached."""
   reward_scales: dict[str, float] = dataclasses.field(
       default_factory=lambda: {
-          "gripper_to_cube": 1.0,     # alpha of eq. 3.14, as grasp extraction
+          "gripper_to_cube": 1.0,     # alpha of eq. 3.14: 1, not grasp extraction's 10 (docs/tasks.md)
           "cube_from_center": 10.0,   # beta of eq. 3.15, as grasp extraction
           "task_complete": 1000.0,    # eq. 3.16
       }
