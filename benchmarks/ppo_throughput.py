@@ -28,7 +28,7 @@ import tyro
 import mjx_envs
 import ppo
 from ppo import checkpoint, sharding
-from ppo.sweep import make_env, physics_record, run_functions
+from ppo.sweep import TaskOptions, make_env, physics_record, run_functions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,8 +37,8 @@ class BenchConfig:
 
   task: str = "point_reach"
   """Registered task."""
-  task_options: str = "{}"
-  """JSON object of task options, e.g. '{"image_size": [128, 128]}'."""
+  task_options: TaskOptions = dataclasses.field(default_factory=dict)
+  """Task options, on the command line a JSON object, e.g. '{"image_size": [128, 128]}'."""
   network: str = "mlp"
   """PPOConfig.network: 'mlp', or 'cnn' for a task with image observations."""
   configs: tuple[int, ...] = (1, 4, 16)
@@ -62,7 +62,7 @@ class BenchConfig:
 
 
 def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
-  env = make_env(cfg.task, json.loads(cfg.task_options), num_configs * cfg.num_envs)
+  env = make_env(cfg.task, cfg.task_options, num_configs * cfg.num_envs)
   ppo_cfg = ppo.PPOConfig(
       num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches,
       network=cfg.network,
@@ -104,7 +104,7 @@ def main() -> None:
   if cfg.quick:
     cfg = dataclasses.replace(cfg, num_envs=16, updates=1, repeats=1, num_minibatches=4)
   mjx_envs.configure_cpu()  # before the first JAX computation
-  env = make_env(cfg.task, json.loads(cfg.task_options), cfg.num_envs)
+  env = make_env(cfg.task, cfg.task_options, cfg.num_envs)
   device = jax.devices()[0]
   print(f"task {cfg.task}, {cfg.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
         f"device {device.device_kind} ({device.platform}), {os.cpu_count()} CPU cores")

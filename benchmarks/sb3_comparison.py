@@ -31,6 +31,7 @@ import time
 import tyro
 
 import mjx_envs
+from ppo.sweep import TaskOptions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,8 +40,8 @@ class BenchConfig:
 
   task: str = "reach_random_cube"
   """Registered task."""
-  task_options: str = '{"backend": "native"}'
-  """JSON object of task config overrides."""
+  task_options: TaskOptions = dataclasses.field(default_factory=lambda: {"backend": "native"})
+  """Task config overrides (a JSON object on the command line)."""
   total_steps: int = 153_600
   """Env steps each trainer trains (rounded up to whole rollouts by both)."""
   num_envs: int = 64
@@ -66,7 +67,7 @@ class BenchConfig:
 
 
 def task_options(cfg: BenchConfig) -> dict:
-  options = json.loads(cfg.task_options)
+  options = dict(cfg.task_options)
   if cfg.reward_factor != 1.0:
     scales = getattr(mjx_envs.default_config(cfg.task), "reward_scales", None)
     if scales is None:

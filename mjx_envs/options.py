@@ -6,12 +6,15 @@ list for a tuple, an integer for a float), so that `{"attach": "false"}` or `epi
 ValueError naming the field instead of a truthy string or a fractional step count. A config dataclass
 may define `validate()` for its ranges (`episode_length >= 1`, ...), written with `require`; it runs
 after the overrides are applied, and the task runs it again on construction.
+
+Options are a mapping everywhere in the library; only a command line spells them as JSON (`from_json`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import numbers
 import types
 import typing
@@ -26,6 +29,21 @@ def typed(config_cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
   """
   hints = _hints(config_cls)
   return {name: _typed(name, value, hints[name]) for name, value in overrides.items()}
+
+
+def from_json(text: str, what: str = "task options") -> dict[str, Any]:
+  """The mapping a command line gives as a JSON object, e.g. '{"episode_length": 30}'.
+
+  Raises:
+    ValueError: naming `what`, for text that is not valid JSON or not an object.
+  """
+  try:
+    value = json.loads(text)
+  except json.JSONDecodeError as e:
+    raise ValueError(f"{what} is not valid JSON ({e}): {text!r}") from None
+  if not isinstance(value, dict):
+    raise ValueError(f"{what} must be a JSON object, got {text!r}")
+  return value
 
 
 def require(config: Any, field: str, ok: Callable[[Any], bool], requirement: str) -> None:

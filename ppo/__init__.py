@@ -13,7 +13,8 @@ from ppo.losses import gae, ppo_loss
 from ppo.networks import Networks, PolicyParams, make_networks
 from ppo.normalization import RunningStats
 from ppo.sweep import (
-    Grid, PreparedSweep, SweepConfig, SweepResult, build_grid, prepare_sweep, run_keys, run_sweep, summarize,
+    Grid, PreparedSweep, SweepConfig, SweepResult, TaskOptions, build_grid, prepare_sweep, run_keys, run_sweep,
+    summarize,
 )
 from ppo.train import Rollout, Trainer, TrainState, make_train
 
@@ -29,6 +30,7 @@ __all__ = [
     "RunningStats",
     "SweepConfig",
     "SweepResult",
+    "TaskOptions",
     "TrainState",
     "Trainer",
     "build_grid",

@@ -39,7 +39,7 @@ import json
 import math
 import pathlib
 import time
-from typing import Annotated, Any, Callable
+from typing import Annotated, Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -58,6 +58,11 @@ SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
 LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard")  # how to run, not what: may differ on resume
+
+TaskOptions = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpec(
+    nargs=1, metavar="JSON", instance_from_str=lambda args: mjx_envs.options.from_json(args[0]),
+    is_instance=lambda x: isinstance(x, dict), str_from_instance=lambda options: [json.dumps(options)])]
+"""Task config overrides: a mapping in the library, a JSON object on the command line (tyro parses it)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,8 +101,9 @@ class SweepConfig:
   On CPU, scripts/sweep.py --devices N makes N host devices (0: as XLA_FLAGS says, 1 by default)."""
   tensorboard: bool = True
   """Also write TensorBoard event files of every run to `out`/tensorboard after every chunk."""
-  task_options: str = "{}"
-  """JSON object of task config overrides, e.g. '{"episode_length": 30}'."""
+  task_options: TaskOptions = dataclasses.field(default_factory=dict)
+  """Task config overrides, e.g. {"episode_length": 30} (on the command line the JSON object
+  '{"episode_length": 30}')."""
   init_policy: str | None = None
   """Start every run from this saved policy of an easier task (a best_policy.msgpack or its run
   directory) whose observation is a prefix of this task's (ppo.transfer); None: fresh networks."""
@@ -190,8 +196,9 @@ def make_env(task: str, options: dict[str, Any], worlds: int, num_devices: int =
 @functools.lru_cache(maxsize=8)
 def _program(task: str, task_options: str, config: PPOConfig, total_steps: int, updates_per_chunk: int,
              mesh: jax.sharding.Mesh, worlds: int):
-  """(env, trainer, init, run_chunk) for these static settings, built once per process: a later sweep
-  with other swept *values* (or a resume) reuses the compiled programs, since those values are traced.
+  """(env, trainer, init, run_chunk) for these static settings (`task_options` as canonical JSON text, a
+  hashable key), built once per process: a later sweep with other swept *values* (or a resume) reuses the
+  compiled programs, since those values are traced.
   `init` and `run_chunk` map runs [padded_runs, ...] split over `mesh` (`sharding.parallel`); `worlds`
   is the most envs one device steps in one call (its runs x envs), which the warp backend's shared
   contact buffer is sized for."""
@@ -276,7 +283,7 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
                        time.perf_counter() - tic)
 
 
-def run_identity(cfg: SweepConfig, task_options: dict[str, Any]) -> dict[str, Any]:
+def run_identity(cfg: SweepConfig, task_options: Mapping[str, Any]) -> dict[str, Any]:
   """What makes a sweep's result: its settings (less how it is launched, `LAUNCH_FIELDS`), the task's whole
   config (defaults included) and the schedule; built without compiling. A checkpoint holds it, so that a
   resume of other settings is refused. Raises ValueError for a bad task option or PPO setting."""
@@ -285,6 +292,8 @@ def run_identity(cfg: SweepConfig, task_options: dict[str, Any]) -> dict[str, An
   steps_per_update = cfg.ppo.num_envs * cfg.ppo.rollout_length(task_config.episode_length)
   updates_per_chunk, num_chunks = schedule(cfg.total_steps, steps_per_update, cfg.updates_per_chunk)
   sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in LAUNCH_FIELDS + ("resume",)}
+  # As JSON text, the form it had when SweepConfig took a JSON string, so that those runs still resume.
+  sweep["task_options"] = json.dumps(dict(task_options))
   record = {
       "sweep": sweep,
       "task_config": dataclasses.asdict(task_config),
@@ -470,13 +479,9 @@ def summarize(metrics: dict[str, np.ndarray], grid: Grid) -> list[dict[str, Any]
 
 
 def _task_options(cfg: SweepConfig) -> dict[str, Any]:
-  try:
-    options = json.loads(cfg.task_options)
-  except json.JSONDecodeError as e:
-    raise ValueError(f"task_options is not valid JSON ({e}): {cfg.task_options!r}") from None
-  if not isinstance(options, dict):
-    raise ValueError(f"task_options must be a JSON object, got {cfg.task_options!r}")
-  return options
+  if not isinstance(cfg.task_options, Mapping):
+    raise ValueError(f"task_options must be a mapping of task config overrides, got {cfg.task_options!r}")
+  return dict(cfg.task_options)
 
 
 def _json_float(x) -> float | None:

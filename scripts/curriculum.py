@@ -24,6 +24,8 @@ import time
 
 import tyro
 
+from ppo.sweep import TaskOptions
+
 
 @dataclasses.dataclass
 class CurriculumConfig:
@@ -63,8 +65,8 @@ class CurriculumConfig:
   """Updates per compiled chunk (progress and checkpoint between chunks)."""
   eval_episodes: int = 1000
   """Fresh episodes for each run's deterministic evaluation."""
-  task_options: str = "{}"
-  """JSON object of task config overrides applied to every task."""
+  task_options: TaskOptions = dataclasses.field(default_factory=dict)
+  """Task config overrides applied to every task (a JSON object on the command line)."""
   train_seconds: float = 0.0
   """Training wall-clock budget per task (0 = none): a task's training stops after the chunk that crosses
   it, and its row reports the env steps actually done (see `SweepConfig.train_seconds`)."""
@@ -109,7 +111,7 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "env_steps_per_run": trainer_steps,
       "env_steps_planned_per_run": cfg.total_steps,
       "num_envs_per_run": cfg.num_envs,
-      "task_options": json.loads(cfg.task_options),
+      "task_options": cfg.task_options,
       "network": cfg.network,
       "init_policy": result_init_policy(task, cfg),
       "runs": runs,
@@ -205,7 +207,7 @@ def main(cfg: CurriculumConfig) -> None:
 
 
 def _sweep_config(task, cfg, mjx_envs, ppo, init_policy=None):
-  episode_length = mjx_envs.default_config(task, **json.loads(cfg.task_options)).episode_length
+  episode_length = mjx_envs.default_config(task, **cfg.task_options).episode_length
   return ppo.SweepConfig(
       task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
       learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,

@@ -29,6 +29,8 @@ import pathlib
 import numpy as np
 import tyro
 
+from ppo.sweep import TaskOptions
+
 
 @dataclasses.dataclass(frozen=True)
 class DiagnoseConfig:
@@ -36,8 +38,8 @@ class DiagnoseConfig:
   """'scripted', 'random', 'zero', or a saved policy (best_policy.msgpack or its run directory)."""
   task: str | None = None
   """Registered task (a saved policy's own task when omitted)."""
-  task_options: str = "{}"
-  """JSON object of task config overrides (a saved policy's own options when omitted)."""
+  task_options: TaskOptions = dataclasses.field(default_factory=dict)
+  """Task config overrides, a JSON object on the command line (a saved policy's own options when omitted)."""
   episodes: int = 32
   """Episodes, run side by side."""
   seed: int = 0
@@ -155,7 +157,7 @@ def main(cfg: DiagnoseConfig) -> dict:
   task = cfg.task or (saved.meta["task"] if saved else None)
   if task is None:
     raise ValueError("--task is needed unless --policy is a saved policy")
-  options = json.loads(cfg.task_options) if cfg.task_options != "{}" or not saved else saved.meta["task_options"]
+  options = cfg.task_options if cfg.task_options or not saved else saved.meta["task_options"]
   env = mjx_envs.make(task, **options)
   reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
   reset_key, action_key = jax.random.split(jax.random.PRNGKey(cfg.seed))

@@ -32,8 +32,8 @@ class SB3Config:
 
   task: str = "reach_random_cube"
   """Registered task."""
-  task_options: str = '{"backend": "native"}'
-  """JSON object of task config overrides."""
+  task_options: ppo.TaskOptions = dataclasses.field(default_factory=lambda: {"backend": "native"})
+  """Task config overrides (a JSON object on the command line)."""
   total_steps: int = 153_600
   """Env steps (SB3 rounds up to whole rollouts, as our PPO)."""
   # The thesis: one env, n_steps = 5 episodes, SB3's batch_size 64 (here 5 minibatches of 60 for a
@@ -61,7 +61,7 @@ def main(cfg: SB3Config) -> None:
   from mjx_envs.interop import gym_env  # pylint: disable=import-outside-toplevel
   from mjx_envs.interop import sb3  # pylint: disable=import-outside-toplevel
 
-  options = json.loads(cfg.task_options)
+  options = cfg.task_options
   episode_length = mjx_envs.make(cfg.task, **options).episode_length
   hparams = ppo.HParams(ent_coef=cfg.ent_coef, clip_range=cfg.clip_range,
                         learning_rate=cfg.learning_rate)

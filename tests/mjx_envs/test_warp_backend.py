@@ -153,7 +153,7 @@ def _warp_sweep(out, **task_options):
   options = dict(backend="warp", episode_length=4, **task_options)
   return ppo.SweepConfig(
       task=TASK, out=out, ent_coefs=(0.0, 0.01), seeds=1, total_steps=4 * 8, updates_per_chunk=1,
-      eval_episodes=3, tensorboard=False, task_options=json.dumps(options),
+      eval_episodes=3, tensorboard=False, task_options=options,
       ppo=ppo.PPOConfig(num_envs=4, n_steps=8, n_epochs=1, num_minibatches=2))
 
 

@@ -53,13 +53,30 @@ def test_empty_grid(tmp_path, monkeypatch):
     [({"clip_ranges": (0.2, -0.1)}, "clip_range"), ({"learning_rates": (0.0,)}, "learning_rate"),
      ({"ent_coefs": (-0.01,)}, "ent_coef"), ({"gamma": 1.5}, "gamma"), ({"gae_lambda": -0.1}, "gae_lambda"),
      ({"clip_range_vf": -1.0}, "clip_range_vf"), ({"max_grad_norm": 0.0}, "max_grad_norm"),
-     ({"seeds": 0}, "seeds"), ({"task_options": "[1]"}, "task_options")],
+     ({"seeds": 0}, "seeds"), ({"task_options": [1]}, "task_options"),
+     ({"task_options": '{"episode_length": 20}'}, "task_options")],
 )
 def test_bad_swept_values(tmp_path, monkeypatch, overrides, field):
   _no_compile(monkeypatch)
   with pytest.raises(ValueError, match=rf"^{field} must be"):
     ppo.run_sweep(ppo.SweepConfig(out=tmp_path / "x", **overrides), progress=False)
   assert not (tmp_path / "x").exists()
+
+
+def test_task_options_are_a_mapping_and_json_only_on_the_command_line():
+  import tyro
+
+  cfg = tyro.cli(ppo.SweepConfig, args=["--task-options", '{"episode_length": 20, "success_radius": 0.2}'])
+  assert cfg.task_options == {"episode_length": 20, "success_radius": 0.2}
+  assert tyro.cli(ppo.SweepConfig, args=[]).task_options == {}
+  with pytest.raises(ValueError, match="task options must be a JSON object"):
+    mjx_envs.options.from_json("[1]")
+  with pytest.raises(ValueError, match="task options is not valid JSON"):
+    mjx_envs.options.from_json("{episode_length: 20}")
+  # The run's identity keeps the JSON text it held when task_options was a string, so those runs resume.
+  record = ppo.sweep.run_identity(ppo.SweepConfig(task_options={"episode_length": 20}), {"episode_length": 20})
+  assert record["sweep"]["task_options"] == '{"episode_length": 20}'
+  assert record["task_config"]["episode_length"] == 20
 
 
 def test_validate_hparams_accepts_defaults_and_rejects_nan():

@@ -28,7 +28,7 @@ CFG = ppo.SweepConfig(
     seeds=2,
     total_steps=4 * 8 * 40,
     updates_per_chunk=2,
-    task_options='{"episode_length": 20}',
+    task_options={"episode_length": 20},
     ppo=ppo.PPOConfig(num_envs=8, n_steps=40, n_epochs=2, num_minibatches=4),
 )
 
@@ -214,7 +214,7 @@ def test_resume_of_another_runs_checkpoint_is_refused(straight, tmp_path):
                                        r"here.*sweep\.total_steps: 1280 there, 2560 here"):
     ppo.run_sweep(b, progress=False)
   with pytest.raises(ValueError, match=r"task_config\.episode_length: 20 there, 21 here"):
-    ppo.run_sweep(dataclasses.replace(a, task_options='{"episode_length": 21}'), progress=False)
+    ppo.run_sweep(dataclasses.replace(a, task_options={"episode_length": 21}), progress=False)
   assert json.loads((out / "summary.json").read_text()) == json.loads((out_straight / "summary.json").read_text())
 
   # A checkpoint of this very run's record, but more chunks done than the run has.
