@@ -114,8 +114,7 @@ class Ours:
 
     import ppo  # pylint: disable=import-outside-toplevel
 
-    policy = ppo.Policy(self.trainer.networks, self.state.params, self.state.obs_stats,
-                        self.config.normalize_observations, {})
+    policy = ppo.Policy(self.trainer.networks, self.state.params, self.state.obs_stats, self.config, {})
     act = jax.jit(policy.act)
     return lambda obs: np.asarray(act(obs))
 

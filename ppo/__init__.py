@@ -9,6 +9,7 @@
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_config, validate_hparams
 from ppo.evaluate import Policy, evaluate, evaluate_grid
 from ppo.evaluate import load as load_policy
+from ppo.evaluate import save as save_policy
 from ppo.losses import gae, ppo_loss
 from ppo.networks import Networks, PolicyParams, make_networks
 from ppo.normalization import RunningStats
@@ -44,6 +45,7 @@ __all__ = [
     "prepare_sweep",
     "run_keys",
     "run_sweep",
+    "save_policy",
     "stack_hparams",
     "summarize",
     "validate_config",

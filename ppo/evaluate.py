@@ -1,13 +1,16 @@
-"""Deterministic evaluation of a saved policy over fresh episodes.
+"""Saved policies, and their deterministic evaluation over fresh episodes.
 
-The deterministic policy acts with clip(mu(s), -1, 1) on observations normalised with the statistics
-saved alongside the parameters. An episode counts as a success when `metrics['success']` of its last
-transition is 1, the same definition as the training curves' success rate.
+A saved policy holds its parameters, observation statistics and the whole `PPOConfig` it was trained
+with, and `load` rebuilds its networks from that config through `make_networks`, as the trainer built
+them. The deterministic policy acts with clip(mu(s), -1, 1) on observations normalised with the saved
+statistics. An episode counts as a success when `metrics['success']` of its last transition is 1, the
+same definition as the training curves' success rate.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from typing import Any, Callable
 
@@ -17,19 +20,30 @@ import numpy as np
 from flax import serialization
 
 import mjx_envs
+from mjx_envs import options
 from ppo import acting, checkpoint, normalization
-from ppo.networks import NATURE_CNN, Networks, PolicyParams, env_action, make_networks
+from ppo.config import PPOConfig
+from ppo.networks import Networks, PolicyParams, env_action, make_networks
+
+# The PPOConfig fields a policy saved before it held its whole config recorded (acting reads no other).
+_LEGACY_CONFIG_FIELDS = ("hidden_sizes", "activation", "network", "cnn_layers", "cnn_features",
+                         "normalize_observations")
 
 
 @dataclasses.dataclass(frozen=True)
 class Policy:
-  """A trained policy: its modules, parameters, observation statistics and provenance (`meta`)."""
+  """A trained policy: its modules, parameters, observation statistics, the `PPOConfig` it was trained
+  with and its provenance (`meta`: task, task options, sizes, the run's statistics)."""
 
   networks: Networks
   params: PolicyParams
   obs_stats: normalization.RunningStats
-  normalize_observations: bool
+  config: PPOConfig
   meta: dict[str, Any]
+
+  @property
+  def normalize_observations(self) -> bool:
+    return self.config.normalize_observations
 
   def act(self, obs: jax.Array) -> jax.Array:
     """The deterministic bounded action [..., A] for raw observations [..., D]."""
@@ -43,21 +57,42 @@ class Policy:
     return mjx_envs.make_for_worlds(self.meta["task"], worlds, **self.meta.get("task_options", {}))
 
 
+def save(path: str | os.PathLike, policy: Policy, env: mjx_envs.Env) -> None:
+  """Writes `policy` (trained on `env`) atomically: parameters, observation statistics, and in its meta
+  the whole `PPOConfig` (`ppo_config`) and the env's sizes that `load` rebuilds it from."""
+  meta = {
+      **policy.meta,
+      "ppo_config": json.loads(json.dumps(dataclasses.asdict(policy.config))),  # tuples -> lists
+      "observation_size": env.observation_size,
+      "action_size": env.action_size,
+      "image_shape": None if env.image_shape is None else list(env.image_shape),
+  }
+  checkpoint.save_policy(path, policy.params, policy.obs_stats, meta)
+
+
+def saved_config(meta: dict[str, Any]) -> PPOConfig:
+  """The `PPOConfig` a saved policy was trained with: `meta['ppo_config']`; for a policy saved before it
+  held the whole config, its `_LEGACY_CONFIG_FIELDS` (what acting reads) with the rest at their defaults."""
+  if "ppo_config" in meta:
+    fields = meta["ppo_config"]
+  else:
+    fields = {k: meta[k] for k in _LEGACY_CONFIG_FIELDS if k in meta}
+  return PPOConfig(**options.typed(PPOConfig, fields))  # lists back to tuples
+
+
 def load(path: str | os.PathLike) -> Policy:
-  """Loads a policy written by the sweep (`best_policy.msgpack`)."""
+  """Loads a policy written by `save` (the sweep's `best_policy.msgpack`), or by an earlier version."""
   meta, params, obs_stats = checkpoint.load_policy(path)
+  config = saved_config(meta)
   image_shape = meta.get("image_shape")  # absent from policies saved before image observations
-  networks = make_networks(
-      meta["action_size"], meta["hidden_sizes"], meta["activation"], meta.get("network", "mlp"),
-      image_shape, meta.get("cnn_layers", NATURE_CNN), meta.get("cnn_features", 256),
-  )
+  networks = make_networks(config, meta["action_size"], image_shape)
   template = networks.init(jax.random.PRNGKey(0), meta["observation_size"], 0.0)
   stats = normalization.init_stats(normalization.normalized_size(meta["observation_size"], image_shape))
   return Policy(
       networks=networks,
       params=serialization.from_state_dict(template, params),
       obs_stats=serialization.from_state_dict(stats, obs_stats),
-      normalize_observations=meta["normalize_observations"],
+      config=config,
       meta=meta,
   )
 
@@ -110,7 +145,7 @@ def evaluate(env: mjx_envs.Env, policy: Policy, key: jax.Array, num_episodes: in
   return stats
 
 
-def run_statistics(env: mjx_envs.Env, networks: Networks, normalize_observations: bool,
+def run_statistics(env: mjx_envs.Env, networks: Networks, config: PPOConfig,
                    num_episodes: int) -> Callable[[PolicyParams, normalization.RunningStats, jax.Array], dict]:
   """One run's deterministic statistics as a function of (params, obs_stats, key), to be vmapped over a
   sweep's runs (`evaluate_grid`, or `ppo.sharding.parallel` over devices).
@@ -122,14 +157,14 @@ def run_statistics(env: mjx_envs.Env, networks: Networks, normalize_observations
     raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
 
   def one(params, obs_stats, key):
-    policy = Policy(networks, params, obs_stats, normalize_observations, {})
+    policy = Policy(networks, params, obs_stats, config, {})
     return episode_statistics(env, policy.act, key, num_episodes)
 
   return one
 
 
 def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
-                  obs_stats: normalization.RunningStats, normalize_observations: bool, key: jax.Array,
+                  obs_stats: normalization.RunningStats, config: PPOConfig, key: jax.Array,
                   num_episodes: int) -> dict[str, np.ndarray]:
   """Deterministic statistics of every run of a sweep: `params`/`obs_stats` leaves [C, S, ...].
 
@@ -138,6 +173,6 @@ def evaluate_grid(env: mjx_envs.Env, networks: Networks, params: PolicyParams,
   Returns:
     success_rate, mean_return, mean_length, each [C, S].
   """
-  one = run_statistics(env, networks, normalize_observations, num_episodes)
+  one = run_statistics(env, networks, config, num_episodes)
   stats = jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, 0, None)), in_axes=(0, 0, None)))(params, obs_stats, key)
   return {k: np.asarray(v) for k, v in stats.items()}

@@ -27,6 +27,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from ppo.config import PPOConfig
+
 _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {"tanh": jnp.tanh, "relu": jax.nn.relu}
 
 
@@ -175,16 +177,11 @@ class Networks:
     return self.critic.apply(params.critic, x)[..., 0]
 
 
-def make_networks(
-    action_size: int,
-    hidden_sizes: Sequence[int] = (64, 64),
-    activation: str = "tanh",
-    network: str = "mlp",
-    image_shape: Sequence[int] | None = None,
-    cnn_layers: Sequence[Sequence[int]] = NATURE_CNN,
-    cnn_features: int = 256,
-) -> Networks:
-  """The actor and critic of `network` ('mlp' or 'cnn'; 'cnn' needs the env's `image_shape`)."""
+def make_networks(config: PPOConfig, action_size: int, image_shape: Sequence[int] | None = None) -> Networks:
+  """The actor and critic of `config` (its `network`, `hidden_sizes`, `activation`, `cnn_layers`,
+  `cnn_features`) for `action_size` actions; network='cnn' needs the env's `image_shape`. The trainer and
+  a saved policy build their networks here from the same config."""
+  network, activation = config.network, config.activation
   if network not in ("mlp", "cnn"):
     raise ValueError(f"network must be 'mlp' or 'cnn', got {network!r}")
   encoder = None
@@ -193,11 +190,11 @@ def make_networks(
       raise ValueError("network='cnn' needs observations with an image (the env's image_shape is None; "
                        "a Panda task gives one with obs_mode='vision')")
     image_shape = tuple(int(v) for v in image_shape)
-    cnn_layers = tuple(tuple(int(v) for v in layer) for layer in cnn_layers)
+    cnn_layers = tuple(tuple(int(v) for v in layer) for layer in config.cnn_layers)
     if min(conv_output_size(image_shape[0], cnn_layers), conv_output_size(image_shape[1], cnn_layers)) < 1:
       raise ValueError(f"images of {image_shape[:2]} are too small for the convolutions {cnn_layers}")
-    encoder = ObservationEncoder(image_shape, cnn_layers, int(cnn_features))
-  hidden_sizes = tuple(hidden_sizes)
+    encoder = ObservationEncoder(image_shape, cnn_layers, int(config.cnn_features))
+  hidden_sizes = tuple(config.hidden_sizes)
   return Networks(
       actor=MLP(hidden_sizes, action_size, output_gain=0.01, activation=activation),
       critic=MLP(hidden_sizes, 1, output_gain=1.0, activation=activation),

@@ -48,8 +48,9 @@ import tyro
 
 import mjx_envs
 from ppo import checkpoint, event_log, plots, run_dir, sharding, transfer
+from ppo.evaluate import Policy, run_statistics
 from ppo.evaluate import load as load_policy
-from ppo.evaluate import run_statistics
+from ppo.evaluate import save as save_policy
 from ppo.config import HParams, PPOConfig, stack_hparams, validate_config, validate_hparams
 from ppo.train import Trainer, make_train, schedule
 
@@ -269,7 +270,7 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
     evaluate = None
     if cfg.eval_episodes > 0:
       evaluate = sharding.parallel(
-          run_statistics(env, trainer.networks, cfg.ppo.normalize_observations, cfg.eval_episodes), layout.mesh
+          run_statistics(env, trainer.networks, cfg.ppo, cfg.eval_episodes), layout.mesh
       )
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
       train_job = pool.submit(lambda: run_chunk.lower(state, hparams).compile())
@@ -407,8 +408,7 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
   if writer:
     checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))  # also when resuming a finished run
     checkpoint.write_json(out / "summary.json", summary)
-    _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared.env,
-                      prepared.task_options)
+    _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
   return SweepResult(summary, history, compile_seconds, run_seconds)
 
@@ -432,8 +432,7 @@ def _warm_started(state, cfg: SweepConfig, prepared: PreparedSweep):
   path = pathlib.Path(cfg.init_policy)
   source = load_policy(path / "best_policy.msgpack" if path.is_dir() else path)
   env = prepared.env
-  transfer.check_compatible(source, env.observation_size, env.action_size, cfg.ppo.hidden_sizes,
-                            cfg.ppo.activation, cfg.ppo.network)
+  transfer.check_compatible(source, env.observation_size, env.action_size, cfg.ppo)
   params, obs_stats = transfer.warm_start(state.params, state.obs_stats, source,
                                           max_count=prepared.trainer.steps_per_update)
   return state.replace(params=params, obs_stats=obs_stats)
@@ -529,7 +528,7 @@ def _with_axes(history: dict[str, np.ndarray], grid: Grid) -> dict[str, np.ndarr
   return {**history, **axes, "seed": np.array(grid.seeds), "label": np.array(grid.labels)}
 
 
-def _save_best_policy(path, state, history, summary, grid, cfg, env, task_options) -> None:
+def _save_best_policy(path, state, history, summary, grid, cfg, prepared) -> None:
   """Saves the run with the highest final success rate (ties: highest final return)."""
   missing_last = lambda x: -math.inf if x is None else x  # None: no episode finished in the window
   rank = lambda e: (missing_last(e["final_success_rate"]), missing_last(e["final_return"]))
@@ -538,20 +537,12 @@ def _save_best_policy(path, state, history, summary, grid, cfg, env, task_option
   pick = lambda tree: jax.tree.map(lambda x: x[c, s], tree)
   meta = {
       "task": cfg.task,
-      "task_options": task_options,
-      "observation_size": env.observation_size,
-      "action_size": env.action_size,
-      "hidden_sizes": list(cfg.ppo.hidden_sizes),
-      "activation": cfg.ppo.activation,
-      "network": cfg.ppo.network,
-      "image_shape": None if env.image_shape is None else list(env.image_shape),
-      "cnn_layers": [list(layer) for layer in cfg.ppo.cnn_layers],
-      "cnn_features": cfg.ppo.cnn_features,
-      "normalize_observations": cfg.ppo.normalize_observations,
+      "task_options": prepared.task_options,
       "env_steps": int(history["charts/env_steps"][c, s, -1]),  # the steps done (see train_seconds)
       **summary[best],
   }
-  checkpoint.save_policy(path, pick(state.params), pick(state.obs_stats), meta)
+  policy = Policy(prepared.trainer.networks, pick(state.params), pick(state.obs_stats), cfg.ppo, meta)
+  save_policy(path, policy, prepared.env)
 
 
 class _Progress:

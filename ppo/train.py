@@ -180,8 +180,7 @@ def make_train(
         f"{num_chunks} chunk(s) of {per_chunk} update(s) of num_envs * n_steps = {batch_size} steps",
         stacklevel=2)
   batched_env = mjx_envs.BatchedEnv(env, num_envs)
-  networks = make_networks(env.action_size, config.hidden_sizes, config.activation, config.network,
-                           env.image_shape, config.cnn_layers, config.cnn_features)
+  networks = make_networks(config, env.action_size, env.image_shape)
   stats_size = normalization.normalized_size(env.observation_size, env.image_shape)
 
   if config.normalize_observations:

@@ -19,20 +19,21 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+from ppo.config import PPOConfig
 from ppo.evaluate import Policy
 
 
-def check_compatible(source: Policy, observation_size: int, action_size: int, hidden_sizes, activation: str,
-                     network: str) -> None:
-  """Raises ValueError naming the mismatch if `source` cannot start a run of this shape."""
-  meta = source.meta
-  if meta.get("network", "mlp") != "mlp" or network != "mlp":
-    raise ValueError(f"init_policy: only MLP policies transfer, got network={meta.get('network')!r} -> {network!r}")
+def check_compatible(source: Policy, observation_size: int, action_size: int, config: PPOConfig) -> None:
+  """Raises ValueError naming the mismatch if `source` cannot start a run of `config` of this shape."""
+  meta, trained = source.meta, source.config
+  if trained.network != "mlp" or config.network != "mlp":
+    raise ValueError(f"init_policy: only MLP policies transfer, got network={trained.network!r} -> "
+                     f"{config.network!r}")
   if int(meta["action_size"]) != action_size:
     raise ValueError(f"init_policy: action_size {meta['action_size']} != this task's {action_size}")
-  if list(meta["hidden_sizes"]) != list(hidden_sizes) or meta["activation"] != activation:
-    raise ValueError(f"init_policy: hidden_sizes/activation {meta['hidden_sizes']}/{meta['activation']} != "
-                     f"this run's {list(hidden_sizes)}/{activation}")
+  if tuple(trained.hidden_sizes) != tuple(config.hidden_sizes) or trained.activation != config.activation:
+    raise ValueError(f"init_policy: hidden_sizes/activation {list(trained.hidden_sizes)}/{trained.activation} "
+                     f"!= this run's {list(config.hidden_sizes)}/{config.activation}")
   if int(meta["observation_size"]) > observation_size:
     raise ValueError(f"init_policy: its observation ({meta['observation_size']}) is longer than this task's "
                      f"({observation_size}); it must be a prefix of it")

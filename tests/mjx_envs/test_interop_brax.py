@@ -59,7 +59,7 @@ def test_our_ppo_trains_brax_fast_to_its_optimum():
 
   def train_and_evaluate(key):
     state, metrics = trainer.train(key, hparams)
-    policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, True, {})
+    policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, trainer.config, {})
     stats = episode_statistics(env, policy.act, jax.random.fold_in(key, 1), 4)
     return metrics["charts/episode_return"][0], stats["mean_return"]
 

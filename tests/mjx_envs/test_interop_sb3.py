@@ -73,7 +73,7 @@ def test_ppo_kwargs_build_sb3s_ppo_with_our_settings():
   model = PPO("MlpPolicy", venv, **sb3.ppo_kwargs(config, hparams, episode_length=10))
   assert (model.n_steps, model.batch_size, model.n_epochs) == (10, 12, 3)  # 6 * 10 / 5
   assert model.ent_coef == 0.01 and model.clip_range(1.0) == 0.1 and model.clip_range_vf is None
-  ours = ppo.make_networks(2, config.hidden_sizes).init(jax.random.PRNGKey(0), 4, -0.5)
+  ours = ppo.make_networks(config, 2).init(jax.random.PRNGKey(0), 4, -0.5)
   ours_sizes = sorted(x.size for x in jax.tree.leaves(ours))
   theirs = {k: v.detach().numpy() for k, v in model.policy.state_dict().items()}
   assert sorted(v.size for v in theirs.values()) == ours_sizes  # the same two MLPs and log-std

@@ -48,7 +48,8 @@ def _numpy_forward(encoder, head, obs, image_shape, layers, activation=np.tanh):
 def test_cnn_matches_a_numpy_forward_pass():
   """Actor and critic heads over one shared encoder, against NumPy."""
   image_shape, layers = (20, 18, 3), ((4, 5, 2), (6, 3, 2))
-  networks = make_networks(2, (7,), "tanh", "cnn", image_shape, layers, cnn_features=9)
+  config = ppo.PPOConfig(hidden_sizes=(7,), network="cnn", cnn_layers=layers, cnn_features=9)
+  networks = make_networks(config, 2, image_shape)
   size = 4 + int(np.prod(image_shape))
   seed = int(np.random.default_rng().integers(1 << 30))
   params = networks.init(jax.random.PRNGKey(seed), size, 0.0)
@@ -74,11 +75,11 @@ def test_cnn_matches_a_numpy_forward_pass():
 
 def test_make_networks_errors():
   with pytest.raises(ValueError, match="image_shape is None"):
-    make_networks(2, network="cnn")
+    make_networks(ppo.PPOConfig(network="cnn"), 2)
   with pytest.raises(ValueError, match="too small"):
-    make_networks(2, network="cnn", image_shape=(32, 64, 3))  # NatureCNN needs >= 36 pixels
+    make_networks(ppo.PPOConfig(network="cnn"), 2, image_shape=(32, 64, 3))  # NatureCNN needs >= 36 pixels
   with pytest.raises(ValueError, match="network must be"):
-    make_networks(2, network="transformer")
+    make_networks(ppo.PPOConfig(network="transformer"), 2)
   env = mjx_envs.make("point_reach")
   with pytest.raises(ValueError, match="image_shape is None"):
     ppo.make_train(env, ppo.PPOConfig(num_envs=2, n_steps=4, num_minibatches=1, network="cnn"), 8)
@@ -92,7 +93,8 @@ def _vision_env():
 
 def test_cnn_policy_round_trip(tmp_path):
   env = _vision_env()
-  networks = make_networks(env.action_size, (16,), "tanh", "cnn", env.image_shape, NATURE_CNN, 32)
+  networks = make_networks(ppo.PPOConfig(hidden_sizes=(16,), network="cnn", cnn_layers=NATURE_CNN, cnn_features=32),
+                           env.action_size, env.image_shape)
   params = networks.init(jax.random.PRNGKey(1), env.observation_size, 0.0)
   obs = jax.jit(env.reset)(jax.random.PRNGKey(5)).obs
   stats = normalization.update_stats(normalization.init_stats(32), jnp.stack([obs, 2 * obs]))

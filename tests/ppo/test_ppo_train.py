@@ -80,7 +80,7 @@ def test_ppo_learns_point_reach():
   success = np.asarray(metrics["charts/success_rate"])
   assert success[:3].mean() < 0.5, success  # it did not start out solved
   assert success[-1] >= 0.9, success
-  policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, True, meta={})
+  policy = ppo.Policy(trainer.networks, state.params, state.obs_stats, trainer.config, meta={})
   result = ppo.evaluate(env, policy, jax.random.PRNGKey(99), num_episodes=500)
   assert result["success_rate"] >= 0.95, result
 

@@ -15,7 +15,8 @@ HIDDEN = (16, 16)
 
 
 def _policy(observation_size, key, action_size=3, hidden=HIDDEN, count=1e6):
-  networks = ppo.make_networks(action_size, hidden)
+  config = ppo.PPOConfig(hidden_sizes=hidden)
+  networks = ppo.make_networks(config, action_size)
   params = networks.init(jax.random.PRNGKey(key), observation_size, -0.7)
   rng = np.random.default_rng(key)
   # Non-trivial weights everywhere (the init's output layer is nearly zero).
@@ -23,9 +24,8 @@ def _policy(observation_size, key, action_size=3, hidden=HIDDEN, count=1e6):
   stats = normalization.RunningStats(jnp.asarray(rng.normal(size=observation_size), jnp.float32),
                                      jnp.asarray(rng.uniform(0.5, 2.0, observation_size), jnp.float32),
                                      jnp.float32(count))
-  meta = {"network": "mlp", "action_size": action_size, "hidden_sizes": list(hidden), "activation": "tanh",
-          "observation_size": observation_size}
-  return ppo.Policy(networks, params, stats, True, meta)
+  meta = {"action_size": action_size, "observation_size": observation_size}
+  return ppo.Policy(networks, params, stats, config, meta)
 
 
 def test_widened_policy_acts_as_the_source_on_the_shared_entries():
@@ -59,7 +59,7 @@ def test_incompatible_policy_is_rejected(change, match):
   kw = {"observation_size": 9, "action_size": 3, "hidden": HIDDEN, **change}
   source = _policy(kw["observation_size"], 0, kw["action_size"], kw["hidden"])
   with pytest.raises(ValueError, match=match):
-    transfer.check_compatible(source, 9, 3, HIDDEN, "tanh", "mlp")
+    transfer.check_compatible(source, 9, 3, ppo.PPOConfig(hidden_sizes=HIDDEN))
 
 
 @pytest.mark.slow
