@@ -20,6 +20,7 @@ import pathlib
 import platform
 import sys
 import time
+from typing import Annotated
 
 import jax
 import numpy as np
@@ -39,18 +40,11 @@ class BenchConfig:
   """Registered task."""
   task_options: TaskOptions = dataclasses.field(default_factory=dict)
   """Task options, on the command line a JSON object, e.g. '{"image_size": [128, 128]}'."""
-  network: str = "mlp"
-  """PPOConfig.network: 'mlp', or 'cnn' for a task with image observations."""
   configs: tuple[int, ...] = (1, 4, 16)
   """Grid sizes (configurations in one program)."""
-  num_envs: int = 64
-  """Environments per configuration."""
-  n_steps: int | None = None
-  """Rollout length per env; None = 5 x episode length."""
-  n_epochs: int = 10
-  """PPO epochs per update."""
-  num_minibatches: int = 32
-  """Minibatches per epoch."""
+  ppo: Annotated[ppo.PPOConfig, tyro.conf.OmitArgPrefixes] = ppo.PPOConfig(num_envs=64)
+  """Each configuration's PPO settings (num_envs: environments per configuration; network 'cnn' for a
+  task with image observations)."""
   updates: int = 2
   """Updates per timed chunk."""
   repeats: int = 3
@@ -62,12 +56,9 @@ class BenchConfig:
 
 
 def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
-  env = make_env(cfg.task, cfg.task_options, num_configs * cfg.num_envs)
-  ppo_cfg = ppo.PPOConfig(
-      num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches,
-      network=cfg.network,
-  )
-  steps_per_update = cfg.num_envs * ppo_cfg.rollout_length(env.episode_length)
+  ppo_cfg = cfg.ppo
+  env = make_env(cfg.task, cfg.task_options, num_configs * ppo_cfg.num_envs)
+  steps_per_update = ppo_cfg.num_envs * ppo_cfg.rollout_length(env.episode_length)
   trainer = ppo.make_train(env, ppo_cfg, cfg.updates * steps_per_update, updates_per_chunk=cfg.updates)
   hparams = ppo.stack_hparams([ppo.HParams(ent_coef=e) for e in np.linspace(0.0, 0.01, num_configs)])
   keys = ppo.run_keys([0], num_configs)[:, 0]  # one seed: run r = configuration r
@@ -88,7 +79,7 @@ def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
   steps = num_configs * cfg.updates * trainer.steps_per_update
   return {
       "configs": num_configs,
-      "num_envs": cfg.num_envs,
+      "num_envs": ppo_cfg.num_envs,
       "n_steps": trainer.n_steps,
       "env_steps_per_chunk": steps,
       "compile_s": compile_s,
@@ -102,11 +93,12 @@ def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
 def main() -> None:
   cfg = tyro.cli(BenchConfig)
   if cfg.quick:
-    cfg = dataclasses.replace(cfg, num_envs=16, updates=1, repeats=1, num_minibatches=4)
+    cfg = dataclasses.replace(cfg, updates=1, repeats=1,
+                              ppo=dataclasses.replace(cfg.ppo, num_envs=16, num_minibatches=4))
   mjx_envs.configure_cpu()  # before the first JAX computation
-  env = make_env(cfg.task, cfg.task_options, cfg.num_envs)
+  env = make_env(cfg.task, cfg.task_options, cfg.ppo.num_envs)
   device = jax.devices()[0]
-  print(f"task {cfg.task}, {cfg.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
+  print(f"task {cfg.task}, {cfg.ppo.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
         f"device {device.device_kind} ({device.platform}), {os.cpu_count()} CPU cores")
 
   print(f"physics: {physics_record(env)}")

@@ -27,10 +27,12 @@ import pathlib
 import platform
 import sys
 import time
+from typing import Annotated
 
 import tyro
 
 import mjx_envs
+from ppo.config import PPOConfig
 from ppo.sweep import TaskOptions
 
 
@@ -44,14 +46,8 @@ class BenchConfig:
   """Task config overrides (a JSON object on the command line)."""
   total_steps: int = 153_600
   """Env steps each trainer trains (rounded up to whole rollouts by both)."""
-  num_envs: int = 64
-  """Environments stepped side by side."""
-  n_steps: int = 60
-  """Rollout length per env and update."""
-  n_epochs: int = 10
-  """Epochs per update."""
-  num_minibatches: int = 4
-  """Minibatches per epoch (SB3 batch_size = num_envs * n_steps / num_minibatches)."""
+  ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig(num_envs=64, n_steps=60, num_minibatches=4)
+  """Both trainers' settings (SB3 batch_size = num_envs * n_steps / num_minibatches)."""
   reward_factor: float = 0.01
   """Factor on every reward scale of the task (the thesis's 1000-point bonuses; 1 = as registered)."""
   chunks: int = 4
@@ -137,12 +133,13 @@ class SB3:
     from mjx_envs.interop import sb3  # pylint: disable=import-outside-toplevel
 
     self.steps_per_chunk = steps_per_chunk
+    episode_length = mjx_envs.default_config(cfg.task, **options).episode_length
     self.venv = sb3.make_vec_env(cfg.task, config, **options)
     self.venv.seed(cfg.seed)
     self.venv.reset()
     self.venv.step(np.zeros((config.num_envs, self.venv.action_space.shape[0]), np.float32))  # jit
     self.model = stable_baselines3.PPO("MlpPolicy", self.venv, seed=cfg.seed, device="cpu",
-                                       **sb3.ppo_kwargs(config, hparams, cfg.n_steps))
+                                       **sb3.ppo_kwargs(config, hparams, episode_length))
     self.env_steps = 0
 
   def chunk(self) -> int:
@@ -181,13 +178,14 @@ def main() -> None:
   from ppo import checkpoint  # pylint: disable=import-outside-toplevel
 
   options = task_options(cfg)
-  config = ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs,
-                         num_minibatches=cfg.num_minibatches)
+  config = cfg.ppo
+  episode_length = mjx_envs.default_config(cfg.task, **options).episode_length
+  n_steps = config.rollout_length(episode_length)
   hparams = ppo.HParams()
-  print(f"task {cfg.task} {cfg.task_options}, {cfg.total_steps:,} env steps, {cfg.num_envs} envs x "
-        f"{cfg.n_steps} steps, {cfg.num_minibatches} minibatches x {cfg.n_epochs} epochs; "
+  print(f"task {cfg.task} {cfg.task_options}, {cfg.total_steps:,} env steps, {config.num_envs} envs x "
+        f"{n_steps} steps, {config.num_minibatches} minibatches x {config.n_epochs} epochs; "
         f"{os.cpu_count()} CPU cores, load {load():.1f}", flush=True)
-  rollout = cfg.num_envs * cfg.n_steps
+  rollout = config.num_envs * n_steps
   updates = -(-cfg.total_steps // rollout)
   if updates % cfg.chunks:
     raise ValueError(f"chunks={cfg.chunks} must divide the {updates} updates of {cfg.total_steps} steps")

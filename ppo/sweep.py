@@ -74,12 +74,12 @@ class SweepConfig:
   """Registered task name (see mjx_envs.registered())."""
   out: pathlib.Path = pathlib.Path("runs/sweep")
   """Output directory."""
-  ent_coefs: tuple[float, ...] = (_DEFAULT.ent_coef,)
-  """Entropy coefficients to sweep."""
-  clip_ranges: tuple[float, ...] = (_DEFAULT.clip_range,)
-  """Clip ranges to sweep."""
-  learning_rates: tuple[float, ...] = (_DEFAULT.learning_rate,)
-  """Learning rates to sweep."""
+  ent_coefs: tuple[float, ...] | None = None
+  """Entropy coefficients to sweep (they replace `hparams.ent_coef`); None: `hparams.ent_coef` alone."""
+  clip_ranges: tuple[float, ...] | None = None
+  """Clip ranges to sweep (they replace `hparams.clip_range`); None: `hparams.clip_range` alone."""
+  learning_rates: tuple[float, ...] | None = None
+  """Learning rates to sweep (they replace `hparams.learning_rate`); None: `hparams.learning_rate` alone."""
   seeds: int = 1
   """Seeds per configuration (first_seed, first_seed + 1, ...)."""
   first_seed: int = 0
@@ -109,20 +109,9 @@ class SweepConfig:
   """Start every run from this saved policy of an easier task (a best_policy.msgpack or its run
   directory) whose observation is a prefix of this task's (ppo.transfer); None: fresh networks."""
   ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig()
-  gamma: float = _DEFAULT.gamma
-  """Discount factor."""
-  gae_lambda: float = _DEFAULT.gae_lambda
-  """GAE(lambda) trace decay."""
-  vf_coef: float = _DEFAULT.vf_coef
-  """Value loss weight."""
-  max_grad_norm: float = _DEFAULT.max_grad_norm
-  """Global gradient-norm clip."""
-  clip_range_vf: float | None = None
-  """Value clip range around the old value; None = no clipping (SB3)."""
-  log_std_init: float = _DEFAULT.log_std_init
-  """Initial policy log-std."""
-  reward_scale: float = _DEFAULT.reward_scale
-  """Factor on rewards before GAE (1 = SB3/thesis; e.g. 0.01 for the thesis's 1000-point bonuses)."""
+  hparams: Annotated[HParams, tyro.conf.OmitArgPrefixes] = HParams()
+  """The hyperparameters of every run, but for the swept ones that `ent_coefs`, `clip_ranges` and
+  `learning_rates` give."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,32 +133,39 @@ def run_keys(seeds: list[int], num_configs: int) -> jax.Array:
   return jnp.broadcast_to(keys, (num_configs,) + keys.shape)
 
 
+def swept_values(cfg: SweepConfig) -> dict[str, tuple[float, ...]]:
+  """{field: values} of the three swept hyperparameters: `cfg.ent_coefs` etc., or where None the one
+  value of `cfg.hparams`.
+
+  Raises:
+    ValueError: for an empty tuple, or a tuple given beside a non-default `hparams` value it would hide.
+  """
+  values = {}
+  for field, flag in SWEPT.items():
+    given, single = getattr(cfg, flag), getattr(cfg.hparams, field)
+    if given is not None and not given:
+      raise ValueError(f"{flag} is empty: the sweep grid needs at least one {field} value")
+    if given is not None and single != getattr(_DEFAULT, field):
+      raise ValueError(f"{field}={single} and {flag}={tuple(given)} are both given: {flag} replaces {field}, "
+                       "give one of them")
+    values[field] = (float(single),) if given is None else tuple(float(v) for v in given)
+  return values
+
+
 def build_grid(cfg: SweepConfig) -> Grid:
   """The cartesian grid of the swept values; raises ValueError naming the field before any compiling."""
-  for field, flag in SWEPT.items():
-    if not getattr(cfg, flag):
-      raise ValueError(f"{flag} is empty: the sweep grid needs at least one {field} value")
+  swept = swept_values(cfg)
   if cfg.seeds < 1:
     raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
   if cfg.eval_episodes < 0:
     raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes}")
   if cfg.train_seconds < 0:
     raise ValueError(f"train_seconds must be >= 0, got {cfg.train_seconds}")
-  fixed = {
-      "gamma": cfg.gamma,
-      "gae_lambda": cfg.gae_lambda,
-      "vf_coef": cfg.vf_coef,
-      "max_grad_norm": cfg.max_grad_norm,
-      "clip_range_vf": math.inf if cfg.clip_range_vf is None else cfg.clip_range_vf,
-      "log_std_init": cfg.log_std_init,
-      "reward_scale": cfg.reward_scale,
-  }
-  values = [getattr(cfg, flag) for flag in SWEPT.values()]
-  configs = [dict(zip(SWEPT, combo)) for combo in itertools.product(*values)]
-  grid = [HParams(**c, **fixed) for c in configs]
+  configs = [dict(zip(swept, combo)) for combo in itertools.product(*swept.values())]
+  grid = [cfg.hparams.replace(**c) for c in configs]
   for hparams in grid:
     validate_hparams(hparams)
-  varied = [f for f, flag in SWEPT.items() if len(getattr(cfg, flag)) > 1]
+  varied = [f for f, values in swept.items() if len(values) > 1]
   labels = [", ".join(f"{f}={c[f]:g}" for f in varied) or "default" for c in configs]
   seeds = list(range(cfg.first_seed, cfg.first_seed + cfg.seeds))
   return Grid(configs=configs, hparams=stack_hparams(grid), seeds=seeds, labels=labels)
@@ -292,9 +288,7 @@ def run_identity(cfg: SweepConfig, task_options: Mapping[str, Any]) -> dict[str,
   validate_config(cfg.ppo, task_config.episode_length)
   steps_per_update = cfg.ppo.num_envs * cfg.ppo.rollout_length(task_config.episode_length)
   updates_per_chunk, num_chunks = schedule(cfg.total_steps, steps_per_update, cfg.updates_per_chunk)
-  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in LAUNCH_FIELDS + ("resume",)}
-  # As JSON text, the form it had when SweepConfig took a JSON string, so that those runs still resume.
-  sweep["task_options"] = json.dumps(dict(task_options))
+  sweep = {k: v for k, v in _settings_record(cfg, task_options).items() if k not in LAUNCH_FIELDS}
   record = {
       "sweep": sweep,
       "task_config": dataclasses.asdict(task_config),
@@ -494,10 +488,25 @@ def physics_record(env: Any) -> dict[str, Any]:
   return {f: getattr(config, f) for f in fields if hasattr(config, f)}
 
 
+def _settings_record(cfg: SweepConfig, task_options: Mapping[str, Any]) -> dict[str, Any]:
+  """`cfg`'s settings (less `resume`) in the layout the identity record has always had, so that runs
+  checkpointed before still resume: the swept values resolved, the other hyperparameters flat beside them
+  (`clip_range_vf` None for no clipping, as JSON has no inf), task_options as JSON text."""
+  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("resume", "hparams")}
+  sweep.update({SWEPT[field]: list(values) for field, values in swept_values(cfg).items()})
+  for field in dataclasses.fields(HParams):
+    if field.name not in SWEPT:
+      sweep[field.name] = float(getattr(cfg.hparams, field.name))
+  if math.isinf(sweep["clip_range_vf"]):
+    sweep["clip_range_vf"] = None
+  sweep["task_options"] = json.dumps(dict(task_options))  # the text it was when SweepConfig took a string
+  sweep["out"] = str(cfg.out)
+  return sweep
+
+
 def _config_record(prepared: PreparedSweep) -> dict[str, Any]:
   cfg, trainer, grid, layout = prepared.cfg, prepared.trainer, prepared.grid, prepared.layout
-  sweep = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "resume"}
-  sweep["out"] = str(cfg.out)
+  sweep = _settings_record(cfg, prepared.task_options)
   return {
       "sweep": json.loads(json.dumps(sweep)),  # tuples -> lists, as they read back
       "task_options": prepared.task_options,

@@ -21,9 +21,11 @@ import pathlib
 import shlex
 import sys
 import time
+from typing import Annotated
 
 import tyro
 
+from ppo.config import HParams, PPOConfig
 from ppo.sweep import TaskOptions
 
 
@@ -39,24 +41,9 @@ class CurriculumConfig:
   """Clip ranges."""
   seeds: int = 3
   """Seeds per configuration."""
-  num_envs: int = 256
-  """Environments per run."""
   episodes_per_rollout: int = 1
-  """Rollout length per update in episodes of the task (n_steps = this x episode length)."""
-  num_minibatches: int = 8
-  """Minibatches per epoch."""
-  n_epochs: int = 10
-  """Epochs per update."""
-  network: str = "mlp"
-  """Policy network: "mlp", or "cnn" for image observations (see ppo.PPOConfig.network)."""
-  learning_rate: float = 3e-4
-  """Adam step size."""
-  reward_scale: float = 0.01
-  """Factor on rewards before GAE (the thesis's bonuses are 500-2000)."""
-  normalize_returns: bool = False
-  """Scale rewards by the running spread of the discounted return (ppo.PPOConfig.normalize_returns)."""
-  normalize_values: bool = False
-  """Standardise the value targets (ppo.PPOConfig.normalize_values)."""
+  """Rollout length per update in episodes of the task (n_steps = this x episode length), unless
+  --n-steps gives it."""
   init_from: str = "{}"
   """JSON object {task: source}: start that task's runs from a saved policy whose observation is a prefix
   of the task's (ppo.transfer); source is an earlier task of --tasks (its best policy in --out) or a
@@ -80,6 +67,11 @@ class CurriculumConfig:
   """Sweep output directories go here, one per task."""
   results: pathlib.Path = pathlib.Path("results")
   """Result rows (JSON) go here, one file per task."""
+  ppo: Annotated[PPOConfig, tyro.conf.OmitArgPrefixes] = PPOConfig(num_minibatches=8)
+  """Every task's PPO settings (n_steps from episodes_per_rollout unless given)."""
+  hparams: Annotated[HParams, tyro.conf.OmitArgPrefixes] = HParams(reward_scale=0.01)
+  """Every run's hyperparameters but the swept ent_coefs and clip_ranges (reward_scale 0.01: the thesis's
+  bonuses are 500-2000)."""
 
 
 def _row(task, cfg, result, wall, trainer_steps, device):
@@ -110,9 +102,9 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "configs": per_config,
       "env_steps_per_run": trainer_steps,
       "env_steps_planned_per_run": cfg.total_steps,
-      "num_envs_per_run": cfg.num_envs,
+      "num_envs_per_run": cfg.ppo.num_envs,
       "task_options": cfg.task_options,
-      "network": cfg.network,
+      "network": cfg.ppo.network,
       "init_policy": result_init_policy(task, cfg),
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
@@ -208,15 +200,12 @@ def main(cfg: CurriculumConfig) -> None:
 
 def _sweep_config(task, cfg, mjx_envs, ppo, init_policy=None):
   episode_length = mjx_envs.default_config(task, **cfg.task_options).episode_length
+  n_steps = cfg.ppo.n_steps or cfg.episodes_per_rollout * episode_length
   return ppo.SweepConfig(
-      task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges,
-      learning_rates=(cfg.learning_rate,), seeds=cfg.seeds, total_steps=cfg.total_steps,
-      updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
-      eval_episodes=cfg.eval_episodes, reward_scale=cfg.reward_scale, train_seconds=cfg.train_seconds,
-      init_policy=init_policy,
-      ppo=ppo.PPOConfig(num_envs=cfg.num_envs, n_steps=cfg.episodes_per_rollout * episode_length,
-                        n_epochs=cfg.n_epochs, num_minibatches=cfg.num_minibatches, network=cfg.network,
-                        normalize_returns=cfg.normalize_returns, normalize_values=cfg.normalize_values),
+      task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges, seeds=cfg.seeds,
+      total_steps=cfg.total_steps, updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
+      eval_episodes=cfg.eval_episodes, train_seconds=cfg.train_seconds, init_policy=init_policy,
+      ppo=dataclasses.replace(cfg.ppo, n_steps=n_steps), hparams=cfg.hparams,
   )
 
 

@@ -26,9 +26,12 @@ import dataclasses
 import json
 import pathlib
 
+from typing import Annotated
+
 import numpy as np
 import tyro
 
+from ppo.config import HParams
 from ppo.sweep import TaskOptions
 
 
@@ -46,10 +49,8 @@ class DiagnoseConfig:
   """Seed of the initial states and of sampled actions."""
   stochastic: bool = False
   """Sample a saved policy's actions from its Gaussian instead of taking its mean."""
-  reward_scale: float = 0.01
-  """The PPO run's reward scale, for the value targets."""
-  gamma: float = 0.99
-  """Discount of the value targets."""
+  hparams: Annotated[HParams, tyro.conf.OmitArgPrefixes] = HParams(reward_scale=0.01)
+  """The PPO run's hyperparameters: its reward_scale and gamma make the value targets."""
   json: pathlib.Path | None = None
   """Also write the record here."""
 
@@ -196,7 +197,7 @@ def main(cfg: DiagnoseConfig) -> dict:
 
   trace = rollout(env, act, state, env.episode_length, step)
   record = {"task": task, "task_options": options, "policy": cfg.policy, "stochastic": cfg.stochastic,
-            **summarize(trace, env.config.reward_scales, cfg.reward_scale, cfg.gamma, clip_share)}
+            **summarize(trace, env.config.reward_scales, cfg.hparams.reward_scale, cfg.hparams.gamma, clip_share)}
   brief = {k: v for k, v in record.items() if k != "observations"}
   brief["observations"] = {k: v for k, v in record["observations"].items() if k not in ("mean", "std")}
   print(json.dumps(brief, indent=1))

@@ -24,6 +24,7 @@ import tyro
 
 import mjx_envs
 import ppo
+from ppo.config import HParams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,12 +40,8 @@ class SB3Config:
   # The thesis: one env, n_steps = 5 episodes, SB3's batch_size 64 (here 5 minibatches of 60 for a
   # 300-step rollout: our configs need minibatches that divide the rollout).
   ppo: Annotated[ppo.PPOConfig, tyro.conf.OmitArgPrefixes] = ppo.PPOConfig(num_envs=1, num_minibatches=5)
-  ent_coef: float = 0.0
-  """Entropy coefficient (thesis: 0 or 0.01)."""
-  clip_range: float = 0.2
-  """Surrogate clip range."""
-  learning_rate: float = 3e-4
-  """Adam step size."""
+  hparams: Annotated[HParams, tyro.conf.OmitArgPrefixes] = HParams()
+  """Loss and optimiser settings (ent_coef: thesis 0 or 0.01); SB3 has no reward_scale, leave it at 1."""
   seed: int = 0
   """Seed of SB3 and of the envs."""
   eval_envs: int = 200
@@ -63,8 +60,7 @@ def main(cfg: SB3Config) -> None:
 
   options = cfg.task_options
   episode_length = mjx_envs.make(cfg.task, **options).episode_length
-  hparams = ppo.HParams(ent_coef=cfg.ent_coef, clip_range=cfg.clip_range,
-                        learning_rate=cfg.learning_rate)
+  hparams = cfg.hparams
   venv = sb3.make_vec_env(cfg.task, cfg.ppo, **options)
   venv.seed(cfg.seed)
   model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu",

@@ -4,6 +4,7 @@ import dataclasses
 import math
 
 import jax
+import numpy as np
 import pytest
 
 import mjx_envs
@@ -51,8 +52,10 @@ def test_empty_grid(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "overrides, field",
     [({"clip_ranges": (0.2, -0.1)}, "clip_range"), ({"learning_rates": (0.0,)}, "learning_rate"),
-     ({"ent_coefs": (-0.01,)}, "ent_coef"), ({"gamma": 1.5}, "gamma"), ({"gae_lambda": -0.1}, "gae_lambda"),
-     ({"clip_range_vf": -1.0}, "clip_range_vf"), ({"max_grad_norm": 0.0}, "max_grad_norm"),
+     ({"ent_coefs": (-0.01,)}, "ent_coef"), ({"hparams": ppo.HParams(gamma=1.5)}, "gamma"),
+     ({"hparams": ppo.HParams(gae_lambda=-0.1)}, "gae_lambda"),
+     ({"hparams": ppo.HParams(clip_range_vf=-1.0)}, "clip_range_vf"),
+     ({"hparams": ppo.HParams(max_grad_norm=0.0)}, "max_grad_norm"),
      ({"seeds": 0}, "seeds"), ({"task_options": [1]}, "task_options"),
      ({"task_options": '{"episode_length": 20}'}, "task_options")],
 )
@@ -77,6 +80,32 @@ def test_task_options_are_a_mapping_and_json_only_on_the_command_line():
   record = ppo.sweep.run_identity(ppo.SweepConfig(task_options={"episode_length": 20}), {"episode_length": 20})
   assert record["sweep"]["task_options"] == '{"episode_length": 20}'
   assert record["task_config"]["episode_length"] == 20
+
+
+def test_sweep_hyperparameters_come_from_one_hparams():
+  """The grid is `hparams` with the swept values replaced; a swept field left None is hparams' value."""
+  cfg = ppo.SweepConfig(ent_coefs=(0.0, 0.01), hparams=ppo.HParams(clip_range=0.1, gamma=0.9, reward_scale=0.01))
+  grid = ppo.build_grid(cfg)
+  assert grid.configs == [{"ent_coef": 0.0, "clip_range": 0.1, "learning_rate": 3e-4},
+                          {"ent_coef": 0.01, "clip_range": 0.1, "learning_rate": 3e-4}]
+  np.testing.assert_allclose(grid.hparams.gamma, [0.9, 0.9])
+  np.testing.assert_allclose(grid.hparams.reward_scale, [0.01, 0.01])
+  assert grid.labels == ["ent_coef=0", "ent_coef=0.01"]
+  with pytest.raises(ValueError, match=r"ent_coef=0.01 and ent_coefs=\(0.0, 0.02\) are both given"):
+    ppo.build_grid(ppo.SweepConfig(ent_coefs=(0.0, 0.02), hparams=ppo.HParams(ent_coef=0.01)))
+
+
+def test_identity_record_keeps_its_layout():
+  """Nesting HParams leaves the identity record (and so the hash of runs checkpointed before) as it was:
+  the swept values resolved, the other hyperparameters flat, clip_range_vf None for no clipping."""
+  cfg = ppo.SweepConfig(ent_coefs=(0.0, 0.01), hparams=ppo.HParams(reward_scale=0.01))
+  sweep = ppo.sweep.run_identity(cfg, {})["sweep"]
+  want = {"task": "point_reach", "ent_coefs": [0.0, 0.01], "clip_ranges": [0.2], "learning_rates": [3e-4],
+          "seeds": 1, "first_seed": 0, "total_steps": 2_000_000, "updates_per_chunk": 5, "eval_episodes": 0,
+          "task_options": "{}", "init_policy": None, "gamma": 0.99, "gae_lambda": 0.95, "vf_coef": 0.5,
+          "max_grad_norm": 0.5, "clip_range_vf": None, "log_std_init": 0.0, "reward_scale": 0.01}
+  assert {k: v for k, v in sweep.items() if k != "ppo"} == want
+  assert sweep["ppo"]["num_envs"] == 256
 
 
 def test_validate_hparams_accepts_defaults_and_rejects_nan():

@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+import ppo
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SPEC = importlib.util.spec_from_file_location("curriculum", ROOT / "scripts" / "curriculum.py")
 curriculum = importlib.util.module_from_spec(SPEC)
@@ -19,8 +21,9 @@ TASKS = ("reach_random_cube", "grasp_random_cube")
 
 def _config(tmp_path, name, **overrides):
   return curriculum.CurriculumConfig(
-      tasks=TASKS, total_steps=480, ent_coefs=(0.0, 0.01), clip_ranges=(0.2,), seeds=1, num_envs=4,
-      num_minibatches=2, n_epochs=1, updates_per_chunk=1, eval_episodes=4, task_options={"backend": "native"},
+      tasks=TASKS, total_steps=480, ent_coefs=(0.0, 0.01), clip_ranges=(0.2,), seeds=1,
+      ppo=ppo.PPOConfig(num_envs=4, num_minibatches=2, n_epochs=1), updates_per_chunk=1, eval_episodes=4,
+      task_options={"backend": "native"},
       out=tmp_path / name / "runs", results=tmp_path / name / "results", **overrides,
   )
 
