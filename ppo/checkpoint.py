@@ -17,11 +17,13 @@ import json
 import os
 import pathlib
 import zipfile
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
 import jax
 import numpy as np
 from flax import serialization
+
+import atomicio
 
 from ppo.networks import PolicyParams
 from ppo.normalization import RunningStats
@@ -30,21 +32,7 @@ _STATE_PREFIX = "state/"
 _METRICS_PREFIX = "metrics/"
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> None:
-  """Calls `write(file)` on a temporary file next to `path`, then renames it onto `path`."""
-  path = pathlib.Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-  try:
-    with open(tmp, mode) as f:
-      write(f)
-      f.flush()
-      os.fsync(f.fileno())
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.unlink(tmp)
-    raise
+atomic_write = atomicio.atomic_write  # the project's one atomic write (re-exported here)
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

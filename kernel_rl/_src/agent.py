@@ -5,12 +5,12 @@ from __future__ import annotations
 import functools
 import json
 import os
-import tempfile
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import atomicio
 from kernel_rl._src import bandwidth as bw
 from kernel_rl._src import checks
 from kernel_rl._src import dataset as ds
@@ -379,31 +379,13 @@ class KernelRLAgent:
   def save(self, path: str | os.PathLike) -> None:
     """Writes the recorded transitions, bandwidths, the decision's warm start and configuration to
     an .npz, atomically: a temporary file in the same directory, fsync, then os.replace, so a kill
-    at any moment leaves either the previous or the new file, never a torn one. A pending (chosen
+    at any moment leaves either the previous or the new file, never a torn one (`atomicio`). A pending (chosen
     but not observed) action is not saved: on resume that step is simply chosen again."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
     meta = dict(format=_FORMAT, t=self.t, config=self.config, last_retune=self.last_retune)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    try:
-      with os.fdopen(fd, "wb") as f:
-        extra = {} if self._search_values is None else dict(
-            search_values=np.array(self._search_values))
-        np.savez(f, meta=np.asarray(json.dumps(meta)), eps=self.eps,
-                 values=np.array(self._values)[: self.t + 1], **extra, **self.history())
-        f.flush()
-        os.fsync(f.fileno())
-      os.replace(tmp, path)
-    except BaseException:
-      if os.path.exists(tmp):
-        os.unlink(tmp)
-      raise
-    if hasattr(os, "O_DIRECTORY"):  # make the rename itself durable
-      dir_fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-      try:
-        os.fsync(dir_fd)
-      finally:
-        os.close(dir_fd)
+    extra = {} if self._search_values is None else dict(search_values=np.array(self._search_values))
+    atomicio.atomic_write(path, lambda f: np.savez(
+        f, meta=np.asarray(json.dumps(meta)), eps=self.eps, values=np.array(self._values)[: self.t + 1],
+        **extra, **self.history()))
 
   @classmethod
   def load(cls, path: str | os.PathLike, *, keep_saving: bool = True) -> "KernelRLAgent":

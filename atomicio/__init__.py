@@ -1,0 +1,43 @@
+"""One atomic file write for every package of the project (runs, checkpoints, agents, results).
+
+`atomic_write(path, write)` calls `write(file)` on a temporary file in `path`'s directory, fsyncs it,
+renames it onto `path` (`os.replace`, atomic on POSIX and Windows) and fsyncs the directory so that
+the rename itself survives a power cut: a kill at any moment leaves either the previous file or the
+new one, never a torn one, and no temporary file.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+from typing import Any, Callable
+
+__all__ = ["atomic_write"]
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> None:
+  """Calls `write(file)` on a temporary file next to `path` (opened with `mode`, "wb" or "w"), then
+  renames it onto `path`; the parent directories are created. An exception in `write` leaves `path`
+  as it was and removes the temporary file."""
+  if mode not in ("wb", "w"):
+    raise ValueError(f"mode must be 'wb' or 'w', got {mode!r}")
+  path = pathlib.Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+  try:
+    with os.fdopen(fd, mode) as f:
+      write(f)
+      f.flush()
+      os.fsync(f.fileno())
+    os.replace(tmp, path)
+  except BaseException:
+    if os.path.exists(tmp):
+      os.unlink(tmp)
+    raise
+  if hasattr(os, "O_DIRECTORY"):  # make the rename itself durable
+    dir_fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+      os.fsync(dir_fd)
+    finally:
+      os.close(dir_fd)

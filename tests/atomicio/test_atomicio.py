@@ -1,0 +1,49 @@
+"""The project's one atomic write: what it leaves on disk, and that every package writes through it."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import atomicio
+import kernel_rl as kr
+from ppo import checkpoint
+
+
+def test_write_replaces_the_file_and_leaves_no_temporary(tmp_path):
+  path = tmp_path / "sub" / "out.json"
+  atomicio.atomic_write(path, lambda f: f.write("old"), mode="w")
+  atomicio.atomic_write(path, lambda f: f.write(b"new"))
+  assert path.read_bytes() == b"new"
+  assert os.listdir(path.parent) == ["out.json"]
+
+
+def test_a_failing_write_keeps_the_previous_file(tmp_path):
+  path = tmp_path / "out.bin"
+  path.write_bytes(b"previous")
+
+  def torn(f):
+    f.write(b"half of it")
+    raise RuntimeError("killed mid-write")
+
+  with pytest.raises(RuntimeError, match="killed mid-write"):
+    atomicio.atomic_write(path, torn)
+  assert path.read_bytes() == b"previous"
+  assert os.listdir(tmp_path) == ["out.bin"]
+  with pytest.raises(ValueError, match="mode must be 'wb' or 'w'"):
+    atomicio.atomic_write(path, lambda f: None, mode="a")
+
+
+def test_ppo_and_kernel_rl_write_through_it(tmp_path, monkeypatch):
+  """The atomic write existed twice (ppo/checkpoint.py, kernel_rl's agent): both now call atomicio's."""
+  written = []
+  real = atomicio.atomic_write
+  monkeypatch.setattr(atomicio, "atomic_write", lambda path, write, mode="wb": (written.append(
+      os.path.basename(path)), real(path, write, mode))[1])
+  assert checkpoint.atomic_write is real
+  agent = kr.KernelRLAgent(feature_dim=4, num_candidates=2, initial_capacity=4)
+  agent.save(tmp_path / "agent.npz")
+  assert written[0] == "agent.npz", written
+  assert kr.KernelRLAgent.load(tmp_path / "agent.npz").t == 0
+  assert json.loads(str(np.load(tmp_path / "agent.npz")["meta"]))["t"] == 0
