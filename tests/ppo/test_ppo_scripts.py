@@ -71,6 +71,13 @@ def _interrupt_message(stderr: str, out: pathlib.Path, args: list[str]) -> None:
   assert command == shlex.join(["python", *args, "--resume"]), command
 
 
+def _ctrl_c_heard() -> None:
+  """In the child before exec: SIGINT at its default. A test run started in the background of a
+  non-interactive shell (`cmd &`, as CI scripts do) ignores SIGINT, and Python keeps an ignored SIGINT
+  ignored, so the Ctrl-C these tests send would go unheard (the run then finished with status 0)."""
+  signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 POINT_REACH = ["--task", "point_reach", "--seeds", "1", "--num-envs", "4", "--n-steps", "20", "--num-minibatches",
                "2", "--n-epochs", "1", "--total-steps", str(4 * 20 * 12), "--updates-per-chunk", "1",
                "--task-options", '{"episode_length": 10}']
@@ -87,7 +94,7 @@ def test_ctrl_c_during_the_compile_exits_at_once_with_the_resume_command(tmp_pat
   command."""
   out = tmp_path / "run"
   args = ["scripts/sweep.py", *task_args, "--out", str(out)]
-  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=dict(ENV, JAX_LOG_COMPILES="1"),
+  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=dict(ENV, JAX_LOG_COMPILES="1"), preexec_fn=_ctrl_c_heard,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
   lines = []
   for line in proc.stderr:  # JAX logs each program's stages; XLA's compile of run_chunk follows this line
@@ -117,7 +124,7 @@ def test_ctrl_c_while_training_keeps_the_chunks_and_its_resume_command_completes
   """Interrupted after a chunk: exit status 130, no traceback, the resume command, which completes the run."""
   out = tmp_path / "run"
   args = ["scripts/sweep.py", *POINT_REACH, "--no-tensorboard", "--out", str(out)]
-  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV, preexec_fn=_ctrl_c_heard, stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True)
   deadline = time.monotonic() + 600
   while not (out / "metrics.npz").exists():
