@@ -11,6 +11,7 @@ import pytest
 
 import kernel_rl as kr
 import toy_clutter
+from compile_counter import CompileCounter
 
 K, F = 6, 4
 AGENT = dict(feature_dim=F, num_candidates=K, initial_capacity=8, seed=3)
@@ -108,20 +109,6 @@ def test_agent_bad_input(tmp_path):
     kr.KernelRLAgent.load(tmp_path / "other.npz")
 
 
-class _CompileCounter:
-  """Counts XLA backend compilations (a public jax.monitoring event) inside a `with` block."""
-
-  def __enter__(self):
-    self.count = 0
-    self._listener = lambda name, *_, **__: setattr(
-        self, "count", self.count + (name == "/jax/core/compile/backend_compile_duration"))
-    jax.monitoring.register_event_duration_secs_listener(self._listener)
-    return self
-
-  def __exit__(self, *exc):
-    jax.monitoring.unregister_event_duration_listener(self._listener)
-
-
 @pytest.mark.parametrize("learner", kr.LEARNERS)
 def test_lists_agent_decides_as_the_dense_kernel(rng, learner):
   """Each step of the incremental lists (one state, one transition at a time) and the warm-started
@@ -155,7 +142,7 @@ def test_nothing_compiles_after_the_first_decision():
   agent = kr.KernelRLAgent(F, K, initial_capacity=16, seed=1)
   features, types = env.candidates()
   agent.observe(*env.step(agent.choose(features, types)))  # compiles everything
-  with _CompileCounter() as counter:
+  with CompileCounter() as counter:
     toy_clutter.run(agent, env, 14)
   assert counter.count == 0
 

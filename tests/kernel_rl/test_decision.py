@@ -6,6 +6,7 @@ import pytest
 
 import kernel_rl as kr
 import kernel_rl_reference as ref
+from compile_counter import CompileCounter
 
 
 def _dataset(rng, n=16, k=4, f=3, t=None):
@@ -69,29 +70,15 @@ def test_learners_share_one_interface(rng):
   assert jax.tree.map(np.shape, a) == jax.tree.map(np.shape, b)
 
 
-class _CompileCounter:
-  """Counts XLA backend compilations (a public jax.monitoring event) inside a `with` block."""
-
-  def __enter__(self):
-    self.count = 0
-    self._listener = lambda name, *_, **__: setattr(
-        self, "count", self.count + (name == "/jax/core/compile/backend_compile_duration"))
-    jax.monitoring.register_event_duration_secs_listener(self._listener)
-    return self
-
-  def __exit__(self, *exc):
-    jax.monitoring.unregister_event_duration_listener(self._listener)
-
-
 def test_recompiles_only_when_capacity_changes(rng):
   data, _ = _dataset(rng, n=16, k=4, f=3, t=3)
   kr.decide(data, ref.random_eps(rng), jax.random.key(3), alpha=0.3, gamma=0.15)  # compiles
-  with _CompileCounter() as same_capacity:
+  with CompileCounter() as same_capacity:
     for t in (7, 11):
       data, _ = _dataset(rng, n=16, k=4, f=3, t=t)
       kr.decide(data, ref.random_eps(rng), jax.random.key(t), alpha=0.1 * t, gamma=0.1 * t / 2)
   assert same_capacity.count == 0
-  with _CompileCounter() as new_capacity:
+  with CompileCounter() as new_capacity:
     data, _ = _dataset(rng, n=32, k=4, f=3, t=20)
     kr.decide(data, [1.0, 1.0], jax.random.key(0))
   assert new_capacity.count >= 1
