@@ -12,7 +12,8 @@ Scenes (`Config.scene`):
            object has left when it is out of the corridor (`scene.left_corridor`); actions only on
            objects taller than the walls (`scene.MIN_OBJECT_HEIGHT`).
   "pile"   `pile_objects` random objects (`scene.random_pile`, drawn per repetition), re-piled at
-           new random poses at every reset (`scene.redrop`); an object has left when it is out of
+           new random poses at every reset (`scene.redrop`; objects that keep rolling out of view
+           are put back by hand, `scene.place_back`); an object has left when it is out of
            the camera's view (`scene.left_workspace`), and a pile with no eligible object left
            (all lower than `actions.MIN_HEIGHT`, say) is re-piled too.
 """
@@ -116,12 +117,20 @@ class _Setting:
 
   def _pile_up(self, qpos, rng, tries: int = 20) -> None:
     """Resets the executor to the pile at `qpos`, dropping it again (with `rng`) while an object
-    has rolled out of view (after the executor's own settling)."""
+    has rolled out of view (after the executor's own settling); after `tries` drops, the objects
+    out of view are put back by hand (`scene.place_back`)."""
     for _ in range(tries):
       self.world.exec.reset(qpos)
       if not self.left():
         return
       qpos = sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD)
+    self.world.exec.reset(qpos)
+    out = np.where(sc.left_workspace(self.world.exec.object_positions(), PILE_CENTER))[0]
+    self.world.exec.reset(sc.place_back(self.world.scene, self.world.exec.data.qpos, out, rng,
+                                        PILE_CENTER, 2 * PILE_SPREAD))
+    if self.left():
+      raise RuntimeError(f"repetition {self.rep}: the pile leaves the camera's view after {tries} "
+                         "drops and putting the objects back")
 
   def reset(self, t: int) -> None:
     """The experimenter sets the scene up again after step t."""

@@ -246,6 +246,56 @@ def redrop(scene: ClutterScene, rng: np.random.Generator, center=(0.5, 0.0), spr
   return settle(scene, q, settle_steps)
 
 
+def rest_pose(shape: Shape, yaw: float) -> tuple[float, tuple[float, ...]]:
+  """(centre height above the table [m], quat) of `shape` lying still on its flattest side: the
+  shortest half extent vertical (a cylinder upright), turned by `yaw` about the vertical."""
+  if shape.kind == "cylinder":
+    height, tilt = shape.size[1], np.array([1.0, 0.0, 0.0, 0.0])
+  else:
+    k = int(np.argmin(shape.size))
+    height = shape.size[k]
+    s = np.sqrt(0.5)  # a quarter turn about y (body x up) or about x (body y up)
+    tilt = np.array([[s, 0.0, -s, 0.0], [s, s, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])[k]
+  turn = np.zeros(4)
+  mujoco.mju_mulQuat(turn, np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), tilt)
+  return float(height), tuple(float(v) for v in turn)
+
+
+def _radius(shape: Shape) -> float:
+  """The radius of a sphere around `shape` in any orientation [m]."""
+  if shape.kind == "box":
+    return float(np.linalg.norm(shape.size))
+  if shape.kind == "cylinder":
+    return float(np.hypot(*shape.size))
+  return float(max(shape.size))
+
+
+def place_back(scene: ClutterScene, qpos, indices, rng: np.random.Generator, center=(0.5, 0.0),
+               spread: float = 0.1, settle_steps: int = 400, tries: int = 200) -> np.ndarray:
+  """What the experimenter does with objects that rolled away (`indices`): puts each down by hand
+  at rest (`rest_pose`, random yaw) at a random spot within `center` +- `spread` clear of every
+  other object, then lets the scene settle. A dropped near-spherical ellipsoid or lying cylinder can
+  roll out of any number of drops; set down this way it stays. Returns the settled qpos; raises
+  ValueError when no clear spot is found in `tries` draws."""
+  q = np.array(qpos, float)
+  xy = lambda j: q[scene.object_qpos[j]:scene.object_qpos[j] + 2]
+  placed = set(range(len(scene.objects))) - set(int(i) for i in indices)
+  for i in indices:
+    shape, adr = scene.objects[i], scene.object_qpos[i]
+    for _ in range(tries):
+      spot = np.asarray(center) + rng.uniform(-spread, spread, 2)
+      if all(np.linalg.norm(spot - xy(j)) > _radius(shape) + _radius(scene.objects[j])
+             for j in placed):
+        break
+    else:
+      raise ValueError(f"no spot within {spread} m of {center} clear of the other objects for "
+                       f"object {i} ({shape.kind} {shape.size}) in {tries} draws")
+    height, quat = rest_pose(shape, rng.uniform(0, 2 * np.pi))
+    q[adr:adr + 3], q[adr + 3:adr + 7] = (*spot, height + 1e-3), quat
+    placed.add(int(i))
+  return settle(scene, q, settle_steps)
+
+
 def left_workspace(positions: np.ndarray, center=(0.56, 0.0), half: float = 0.2) -> np.ndarray:
   """[n] bool: objects at `positions` [n, 3] whose centre is more than `half` [m] from `center`
   in x or y (out of the camera's view), or below the table top."""

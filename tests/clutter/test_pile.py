@@ -2,6 +2,7 @@
 in the camera's view, re-pile to new poses, and segment into their objects (ARI)."""
 
 import jax
+import mujoco
 import numpy as np
 
 import clutter
@@ -23,7 +24,8 @@ def test_pile_segments_into_its_objects(rng):
   """The experiment's pile (4 objects, in view) through the camera and the segmentation: the ARI of
   object pixels against the geoms, and candidate actions on the detected objects."""
   aris = []
-  for rep in rng.integers(0, 1000, 2):
+  # 641: a near-spherical ellipsoid rolls out of view in all 20 drops (put back by hand).
+  for rep in (641, *rng.integers(0, 1000, 2)):
     setting = ex._Setting(ex.Config(scene="pile"), int(rep))  # pylint: disable=protected-access
     world = setting.world
     positions = world.exec.object_positions()
@@ -34,3 +36,43 @@ def test_pile_segments_into_its_objects(rng):
     assert int(np.sum(seg.object_valid)) >= 2 and len(actions) >= 6
     assert features.shape == (len(actions), clutter.features.FEATURE_DIM)
   assert np.mean(aris) > 0.6, aris
+
+
+def _support_below(shape, quat) -> float:
+  """How far `shape` at orientation `quat` reaches below its centre [m] (its support function
+  along -z), from the rotation matrix alone."""
+  rot = np.zeros(9)
+  mujoco.mju_quat2Mat(rot, np.asarray(quat, float))
+  down = rot.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])  # -z in the body's frame
+  if shape.kind == "box":
+    return float(np.sum(np.asarray(shape.size) * np.abs(down)))
+  if shape.kind == "ellipsoid":
+    return float(np.linalg.norm(np.asarray(shape.size) * down))
+  r, h = shape.size
+  return float(r * np.sqrt(max(0.0, 1 - down[2]**2)) + h * abs(down[2]))
+
+
+def test_rest_pose_puts_the_shortest_extent_vertical_and_touches_the_table(rng):
+  for kind in ("box", "ellipsoid", "cylinder"):
+    for _ in range(5):
+      size = tuple(rng.uniform(0.01, 0.05, 2 if kind == "cylinder" else 3))
+      shape = sc.Shape(kind, size, (0.0, 0.0, 0.0))
+      height, quat = sc.rest_pose(shape, rng.uniform(0, 2 * np.pi))
+      assert abs(np.linalg.norm(quat) - 1) < 1e-12
+      np.testing.assert_allclose(_support_below(shape, quat), height, atol=1e-12)
+      lowest = size[1] if kind == "cylinder" else min(size)  # upright cylinder; flattest side down
+      np.testing.assert_allclose(height, lowest, atol=1e-12)
+
+
+def test_place_back_sets_objects_down_at_rest_in_view(rng):
+  scene, settled = sc.random_pile(rng, 4, center=ex.PILE_CENTER, spread=ex.PILE_SPREAD)
+  pos = lambda q: np.stack([q[a:a + 3] for a in scene.object_qpos])
+  q = settled.copy()
+  for i in rng.choice(4, 2, replace=False):  # rolled off far, out of the camera's view
+    q[scene.object_qpos[i]:scene.object_qpos[i] + 2] += rng.choice([-1, 1], 2) * 0.8
+  away = np.where(sc.left_workspace(pos(q), ex.PILE_CENTER))[0]  # and any the drop rolled off
+  q = sc.place_back(scene, q, away, rng, ex.PILE_CENTER, 2 * ex.PILE_SPREAD)
+  assert not sc.left_workspace(pos(q), ex.PILE_CENTER).any()
+  later = sc.settle(scene, q, 400)  # at rest: another 0.8 s changes nothing that matters
+  assert np.abs(pos(later) - pos(q)).max() < 2e-3
+  assert np.all(pos(q)[:, 2] > 0.0) and np.all(pos(q)[:, 2] < 0.15)
