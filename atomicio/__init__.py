@@ -3,17 +3,21 @@
 `atomic_write(path, write)` calls `write(file)` on a temporary file in `path`'s directory, fsyncs it,
 renames it onto `path` (`os.replace`, atomic on POSIX and Windows) and fsyncs the directory so that
 the rename itself survives a power cut: a kill at any moment leaves either the previous file or the
-new one, never a torn one, and no temporary file.
+new one, never a torn one, and no temporary file. `write_json` and `write_npz` are the two formats the
+project writes through it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import tempfile
 from typing import Any, Callable
 
-__all__ = ["atomic_write"]
+import numpy as np
+
+__all__ = ["atomic_write", "write_json", "write_npz"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> None:
@@ -41,3 +45,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
       os.fsync(dir_fd)
     finally:
       os.close(dir_fd)
+
+
+def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2, allow_nan: bool = False) -> None:
+  """`obj` as JSON (ending in a newline), atomically. NaN and inf are refused unless `allow_nan`
+  (benchmarks record a measurement that could not be made as NaN)."""
+  atomic_write(path, lambda f: f.write(json.dumps(obj, indent=indent, allow_nan=allow_nan) + "\n"),
+               mode="w")
+
+
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
+  """`arrays` as an uncompressed .npz, atomically."""
+  atomic_write(path, lambda f: np.savez(f, **arrays))

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.util
-import json
 import math
 import os
 import platform
@@ -576,18 +575,13 @@ def print_table(rows, out=sys.stdout):
           f"{pg_ratio}  {r.variant}", file=out)
 
 
-def write_json(path, payload):
-  from ppo import checkpoint  # pylint: disable=import-outside-toplevel
-
-  checkpoint.atomic_write(path, lambda f: f.write(json.dumps(payload, indent=1) + "\n"), mode="w")
-
-
 def main(argv=None):
   args = parse_args(argv)
   # Run from a checkout, benchmark that checkout's package (not another installed copy).
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   if os.path.isdir(os.path.join(root, "mjx_envs")) and root not in sys.path:
     sys.path.insert(0, root)
+  import atomicio  # pylint: disable=import-outside-toplevel
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()  # XLA reads its flags once: before the first JAX computation
@@ -634,7 +628,7 @@ def main(argv=None):
       "rows": [dataclasses.asdict(r) for r in rows],
   }
   if args.json:
-    write_json(args.json, payload)
+    atomicio.write_json(args.json, payload, indent=1, allow_nan=True)
     log(f"wrote {len(rows)} rows to {args.json}")
   return payload
 

@@ -43,7 +43,6 @@ prints the tables (in docs/tasks.md, "Physics per control step") and writes ever
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -443,65 +442,55 @@ def fmt(x, digits=1):
   return "–" if x is None else f"{x:.{digits}f}"
 
 
+def _grid(title, rows, cols, cell, first="case") -> list[str]:
+  """A markdown table: one line per (name, row) of `rows`, a cell per column (`cell(row[col])`,
+  "–" where the row lacks it), the columns that no row has left out."""
+  cols = [c for c in cols if any(c in row for row in rows.values())]
+  lines = [title, "", f"| {first} | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+  for name, row in rows.items():
+    cells = ["–" if row.get(col) is None else cell(row[col]) for col in cols]
+    lines.append(f"| {name} | " + " | ".join(cells) + " |")
+  return lines + [""]
+
+
+def _scripted_cell(v) -> str:
+  cell = f"{v['success']:.2f} @{fmt(v['first_step'], 0)}"
+  if "held" in v:
+    cell += f", held {v['held']:.2f}"
+  if v.get("good_grasp") is not None:
+    cell += f", good {v['good_grasp']:.2f}"
+  if v.get("distractor_left"):
+    cell += f", distractor out {v['distractor_left']:.2f}"
+  return cell
+
+
+def _rest_cell(v) -> str:
+  return (f"{v['drift_xy_mm']:.2f} / {v['penetration_mm']:.2f} / {v['end_speed_mm_s']:.1f} / "
+          f"{v['tcp_drift_mm']:.2f}" + (" UNSTABLE" if v["unstable"] else ""))
+
+
+def _push_cell(v) -> str:
+  return (f"{v['distractor_diff_max_mm']:.1f} / {v['distractor_diff_mean_mm']:.1f} "
+          f"({v['distractor_moved_ref_mm']:.0f})"
+          + (f", out {v['distractor_left']:.2f}" if v.get("distractor_left") else ""))
+
+
 def tables(result, configs) -> str:
   lines = []
   heads = [label(c) for c in configs]
+  both = lambda heads: [f"{h}, attach {a}" for h in heads for a in ("off", "on")]
   if result.get("scripted"):
-    lines += ["Scripted success (success rate, mean first success step; held = still grasped at the "
-              "last step)", ""]
-    cols = [f"{h}, attach {a}" for h in heads for a in ("off", "on")]
-    cols = [c for c in cols if any(c in row for row in result["scripted"].values())]
-    lines += ["| case | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for case, row in result["scripted"].items():
-      cells = []
-      for col in cols:
-        v = row.get(col)
-        if v is None:
-          cells.append("–")
-          continue
-        cell = f"{v['success']:.2f} @{fmt(v['first_step'], 0)}"
-        if "held" in v:
-          cell += f", held {v['held']:.2f}"
-        if v.get("good_grasp") is not None:
-          cell += f", good {v['good_grasp']:.2f}"
-        if v.get("distractor_left"):
-          cell += f", distractor out {v['distractor_left']:.2f}"
-        cells.append(cell)
-      lines.append(f"| {case} | " + " | ".join(cells) + " |")
-    lines.append("")
+    lines += _grid("Scripted success (success rate, mean first success step; held = still grasped "
+                   "at the last step)", result["scripted"], both(heads), _scripted_cell)
   if result.get("rest"):
-    lines += ["Rest under zero actions, a full episode: largest horizontal cube drift [mm] / deepest "
-              "penetration into the table [mm] / largest cube speed over the last 10 steps [mm/s] / "
-              "TCP drift [mm]", ""]
-    lines += ["| task | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]
-    for task, row in result["rest"].items():
-      cells = []
-      for h in heads:
-        v = row.get(h)
-        cells.append("–" if v is None else (
-            f"{v['drift_xy_mm']:.2f} / {v['penetration_mm']:.2f} / {v['end_speed_mm_s']:.1f} / "
-            f"{v['tcp_drift_mm']:.2f}" + (" UNSTABLE" if v["unstable"] else "")))
-      lines.append(f"| {task} | " + " | ".join(cells) + " |")
-    lines.append("")
+    lines += _grid("Rest under zero actions, a full episode: largest horizontal cube drift [mm] / "
+                   "deepest penetration into the table [mm] / largest cube speed over the last 10 "
+                   "steps [mm/s] / TCP drift [mm]", result["rest"], heads, _rest_cell, "task")
   if result.get("push"):
-    lines += ["Distractor reaction: final distractor positions against the 5 ms reference, largest / "
-              "mean difference [mm] (the reference's largest distractor displacement in brackets)",
-              ""]
-    cols = [f"{h}, attach {a}" for h in heads + [PERTURBED] for a in ("off", "on")]
-    cols = [c for c in cols if any(c in row for row in result["push"].values())]
-    lines += ["| case | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for case, row in result["push"].items():
-      cells = []
-      for col in cols:
-        v = row.get(col)
-        if v is None:
-          cells.append("–")
-          continue
-        cells.append(f"{v['distractor_diff_max_mm']:.1f} / {v['distractor_diff_mean_mm']:.1f} "
-                     f"({v['distractor_moved_ref_mm']:.0f})"
-                     + (f", out {v['distractor_left']:.2f}" if v.get("distractor_left") else ""))
-      lines.append(f"| {case} | " + " | ".join(cells) + " |")
-    lines.append("")
+    lines += _grid("Distractor reaction: final distractor positions against the 5 ms reference, "
+                   "largest / mean difference [mm] (the reference's largest distractor "
+                   "displacement in brackets)", result["push"], both(heads + [PERTURBED]),
+                   _push_cell)
   if result.get("sensors"):
     lines += ["Sensors against forward kinematics of the final qpos [mm], largest / mean over every "
               "step of the rollouts above: `sensordata` as the physics leaves it (TCP, pads, cubes), "
@@ -534,17 +523,12 @@ def tables(result, configs) -> str:
   return "\n".join(lines)
 
 
-def write_json(path, payload):
-  from ppo import checkpoint  # pylint: disable=import-outside-toplevel
-
-  checkpoint.atomic_write(path, lambda f: f.write(json.dumps(payload, indent=1) + "\n"), mode="w")
-
-
 def main(argv=None):
   args = parse_args(argv)
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   if os.path.isdir(os.path.join(root, "mjx_envs")) and root not in sys.path:
     sys.path.insert(0, root)
+  import atomicio  # pylint: disable=import-outside-toplevel
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()
@@ -608,7 +592,7 @@ def main(argv=None):
     log("cost")
   print(tables(result, args.configs))
   if args.json:
-    write_json(args.json, result)
+    atomicio.write_json(args.json, result, indent=1, allow_nan=True)
 
 
 if __name__ == "__main__":

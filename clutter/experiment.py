@@ -34,7 +34,7 @@ from clutter import features as ft
 from clutter import scene as sc
 from clutter.perception import World, object_ari
 from clutter.primitives import Grasp
-from ppo.checkpoint import write_json, write_npz
+from atomicio import write_json, write_npz
 
 SCENES = ("paper", "pile")
 # The pile is dropped under the camera (perception.CAMERA looks at x = 0.56 m), within +-6 cm.

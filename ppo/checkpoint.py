@@ -32,15 +32,8 @@ _STATE_PREFIX = "state/"
 _METRICS_PREFIX = "metrics/"
 
 
-atomic_write = atomicio.atomic_write  # the project's one atomic write (re-exported here)
-
-
-def write_json(path: str | os.PathLike, obj: Any) -> None:
-  atomic_write(path, lambda f: json.dump(obj, f, indent=2, allow_nan=False), mode="w")
-
-
-def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
-  atomic_write(path, lambda f: np.savez(f, **arrays))
+# The project's one atomic write and its two formats (re-exported here).
+atomic_write, write_json, write_npz = atomicio.atomic_write, atomicio.write_json, atomicio.write_npz
 
 
 def _host_leaves(tree: Any) -> list[np.ndarray]:

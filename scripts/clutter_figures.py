@@ -19,7 +19,7 @@ import numpy as np
 import tyro
 
 from clutter import report
-from ppo.checkpoint import write_json, write_npz
+from atomicio import write_json, write_npz
 
 
 @dataclasses.dataclass(frozen=True)

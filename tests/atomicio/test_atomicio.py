@@ -47,3 +47,23 @@ def test_ppo_and_kernel_rl_write_through_it(tmp_path, monkeypatch):
   assert written[0] == "agent.npz", written
   assert kr.KernelRLAgent.load(tmp_path / "agent.npz").t == 0
   assert json.loads(str(np.load(tmp_path / "agent.npz")["meta"]))["t"] == 0
+
+
+def test_write_json_round_trips_and_refuses_nan_unless_allowed(tmp_path, rng):
+  record = {"x": rng.normal(size=5).tolist(), "n": int(rng.integers(1 << 30)), "s": "α"}
+  atomicio.write_json(tmp_path / "a.json", record)
+  assert json.loads((tmp_path / "a.json").read_text()) == record
+  atomicio.write_json(tmp_path / "a.json", {"bad": float("nan")}, allow_nan=True, indent=1)
+  assert np.isnan(json.loads((tmp_path / "a.json").read_text())["bad"])
+  with pytest.raises(ValueError):
+    atomicio.write_json(tmp_path / "a.json", {"bad": float("nan")})
+  assert np.isnan(json.loads((tmp_path / "a.json").read_text())["bad"])  # the last good file
+  assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]  # no temporary left
+
+
+def test_write_npz_round_trips(tmp_path, rng):
+  arrays = {"a": rng.normal(size=(3, 4)), "b": rng.integers(0, 9, 7)}
+  atomicio.write_npz(tmp_path / "a.npz", arrays)
+  with np.load(tmp_path / "a.npz") as f:
+    for k, v in arrays.items():
+      np.testing.assert_array_equal(f[k], v)
