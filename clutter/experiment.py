@@ -10,7 +10,8 @@ bit-identically.
 Scenes (`Config.scene`):
   "paper"  the box and pipe among fixed walls (`scene.paper_scene`); reset to the same layout; an
            object has left when it is out of the corridor (`scene.left_corridor`); actions only on
-           objects taller than the walls (`scene.MIN_OBJECT_HEIGHT`).
+           objects taller than the walls (`scene.MIN_OBJECT_HEIGHT`), and a scene with no such
+           object left (the box tipped onto its lowest side) is reset too.
   "pile"   `pile_objects` random objects (`scene.random_pile`, drawn per repetition), re-piled at
            new random poses at every reset (`scene.redrop`; objects that keep rolling out of view
            are put back by hand, `scene.place_back`); an object has left when it is out of
@@ -132,6 +133,17 @@ class _Setting:
       raise RuntimeError(f"repetition {self.rep}: the pile leaves the camera's view after {tries} "
                          "drops and putting the objects back")
 
+  def after_action(self, t: int, stuck: bool) -> tuple[bool, bool]:
+    """(cleared, left) after the action of step t; the experimenter sets the scene up again if
+    either. `stuck`: nothing eligible was detected before it, which counts as left: the scene
+    holds nothing to act on (in the paper's scene the box tipped onto its 5 cm side, no taller
+    than `scene.MIN_OBJECT_HEIGHT`, stalled a run for 58 steps)."""
+    cleared = bool(self.world.exec.removed.all())
+    left = self.left() or stuck
+    if cleared or left:
+      self.reset(t)
+    return cleared, left
+
   def reset(self, t: int) -> None:
     """The experimenter sets the scene up again after step t."""
     if self.cfg.scene == "paper":
@@ -205,11 +217,7 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
     a = actions[k]
     reward = 0.0 if a is None else (world.exec.grasp(a) if isinstance(a, Grasp)
                                     else world.exec.push(a))
-    cleared = bool(world.exec.removed.all())
-    # a pile with nothing left to act on is piled up again (the paper's scene always has the box)
-    left = setting.left() or (stuck and cfg.scene == "pile")
-    if cleared or left:
-      setting.reset(t)
+    cleared, left = setting.after_action(t, stuck)
     for name, value in zip(keys, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                   decision_s, object_ari(seg_ids, seg.labels, world.scene),
                                   cleared, left, len(actions), t == first, np.nan)
