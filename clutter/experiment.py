@@ -119,7 +119,8 @@ class _Setting:
   def _pile_up(self, qpos, rng, tries: int = 20) -> None:
     """Resets the executor to the pile at `qpos`, dropping it again (with `rng`) while an object
     has rolled out of view (after the executor's own settling); after `tries` drops, the objects
-    out of view are put back by hand (`scene.place_back`)."""
+    out of view are put back by hand (`scene.place_back`), and if another was still rolling and
+    left too, every object is."""
     for _ in range(tries):
       self.world.exec.reset(qpos)
       if not self.left():
@@ -127,11 +128,13 @@ class _Setting:
       qpos = sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD)
     self.world.exec.reset(qpos)
     out = np.where(sc.left_workspace(self.world.exec.object_positions(), PILE_CENTER))[0]
-    self.world.exec.reset(sc.place_back(self.world.scene, self.world.exec.data.qpos, out, rng,
-                                        PILE_CENTER, 2 * PILE_SPREAD))
-    if self.left():
-      raise RuntimeError(f"repetition {self.rep}: the pile leaves the camera's view after {tries} "
-                         "drops and putting the objects back")
+    for objects in (out, np.arange(len(self.world.scene.objects))):
+      self.world.exec.reset(sc.place_back(self.world.scene, self.world.exec.data.qpos, objects,
+                                          rng, PILE_CENTER, 2 * PILE_SPREAD))
+      if not self.left():
+        return
+    raise RuntimeError(f"repetition {self.rep}: the pile leaves the camera's view after {tries} "
+                       "drops and putting every object back")
 
   def after_action(self, t: int, stuck: bool) -> tuple[bool, bool]:
     """(cleared, left) after the action of step t; the experimenter sets the scene up again if

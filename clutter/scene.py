@@ -279,13 +279,13 @@ def place_back(scene: ClutterScene, qpos, indices, rng: np.random.Generator, cen
   ValueError when no clear spot is found in `tries` draws."""
   q = np.array(qpos, float)
   xy = lambda j: q[scene.object_qpos[j]:scene.object_qpos[j] + 2]
+  radius = [_radius(s) for s in scene.objects]
   placed = set(range(len(scene.objects))) - set(int(i) for i in indices)
   for i in indices:
     shape, adr = scene.objects[i], scene.object_qpos[i]
     for _ in range(tries):
       spot = np.asarray(center) + rng.uniform(-spread, spread, 2)
-      if all(np.linalg.norm(spot - xy(j)) > _radius(shape) + _radius(scene.objects[j])
-             for j in placed):
+      if all(np.linalg.norm(spot - xy(j)) > radius[i] + radius[j] for j in placed):
         break
     else:
       raise ValueError(f"no spot within {spread} m of {center} clear of the other objects for "

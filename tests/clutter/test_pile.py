@@ -76,3 +76,13 @@ def test_place_back_sets_objects_down_at_rest_in_view(rng):
   later = sc.settle(scene, q, 400)  # at rest: another 0.8 s changes nothing that matters
   assert np.abs(pos(later) - pos(q)).max() < 2e-3
   assert np.all(pos(q)[:, 2] > 0.0) and np.all(pos(q)[:, 2] < 0.15)
+
+
+def test_a_pile_still_rolling_away_after_the_put_back_is_set_down_whole():
+  """Repetition 8's reset after step 57: 20 drops leave objects out of view, and after the two out
+  of view are put back a third, an ellipsoid still rolling, leaves too; every object is then set
+  down by hand."""
+  setting = ex._Setting(ex.Config(scene="pile"), 8)  # pylint: disable=protected-access
+  setting.reset(57)
+  assert not setting.left()
+  assert not sc.left_workspace(setting.world.exec.object_positions(), ex.PILE_CENTER).any()
