@@ -64,18 +64,21 @@ def test_rest_pose_puts_the_shortest_extent_vertical_and_touches_the_table(rng):
       np.testing.assert_allclose(height, lowest, atol=1e-12)
 
 
-def test_place_back_sets_objects_down_at_rest_in_view(rng):
+def test_place_back_sets_objects_down_in_view_and_a_whole_pile_at_rest(rng):
   scene, settled = sc.random_pile(rng, 4, center=ex.PILE_CENTER, spread=ex.PILE_SPREAD)
   pos = lambda q: np.stack([q[a:a + 3] for a in scene.object_qpos])
   q = settled.copy()
   for i in rng.choice(4, 2, replace=False):  # rolled off far, out of the camera's view
     q[scene.object_qpos[i]:scene.object_qpos[i] + 2] += rng.choice([-1, 1], 2) * 0.8
   away = np.where(sc.left_workspace(pos(q), ex.PILE_CENTER))[0]  # and any the drop rolled off
-  q = sc.place_back(scene, q, away, rng, ex.PILE_CENTER, 2 * ex.PILE_SPREAD)
-  assert not sc.left_workspace(pos(q), ex.PILE_CENTER).any()
-  later = sc.settle(scene, q, 400)  # at rest: another 0.8 s changes nothing that matters
-  assert np.abs(pos(later) - pos(q)).max() < 2e-3
-  assert np.all(pos(q)[:, 2] > 0.0) and np.all(pos(q)[:, 2] < 0.15)
+  back = sc.place_back(scene, q, away, rng, ex.PILE_CENTER, 2 * ex.PILE_SPREAD)
+  # in view (one still rolling from the drop may bump them, and may leave itself)
+  assert not sc.left_workspace(pos(back)[away], ex.PILE_CENTER).any()
+  every = sc.place_back(scene, q, np.arange(4), rng, ex.PILE_CENTER, 2 * ex.PILE_SPREAD)
+  assert not sc.left_workspace(pos(every), ex.PILE_CENTER).any()
+  later = sc.settle(scene, every, 400)  # all set down by hand: another 2 s moves nothing 1 mm
+  assert np.abs(pos(later) - pos(every)).max() < 1e-3
+  assert np.all(pos(every)[:, 2] > 0.0) and np.all(pos(every)[:, 2] < 0.15)
 
 
 def test_a_pile_still_rolling_away_after_the_put_back_is_set_down_whole():
