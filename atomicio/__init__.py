@@ -3,8 +3,8 @@
 `atomic_write(path, write)` calls `write(file)` on a temporary file in `path`'s directory, fsyncs it,
 renames it onto `path` (`os.replace`, atomic on POSIX and Windows) and fsyncs the directory so that
 the rename itself survives a power cut: a kill at any moment leaves either the previous file or the
-new one, never a torn one, and no temporary file. `write_json` and `write_npz` are the two formats the
-project writes through it.
+new one, never a torn one, and no temporary file. The file gets the mode `open` would give it (0666
+less the umask). `write_json` and `write_npz` are the two formats the project writes through it.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import tempfile
+import secrets
 from typing import Any, Callable
 
 import numpy as np
@@ -28,7 +28,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
     raise ValueError(f"mode must be 'wb' or 'w', got {mode!r}")
   path = pathlib.Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+  # O_EXCL on a random name, as mkstemp does, but with the mode `open` gives (0666 less the umask;
+  # mkstemp's 0600 would hide results from the group).
+  tmp = str(path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp")
+  fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
   try:
     with os.fdopen(fd, mode) as f:
       write(f)

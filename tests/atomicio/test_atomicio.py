@@ -67,3 +67,17 @@ def test_write_npz_round_trips(tmp_path, rng):
   with np.load(tmp_path / "a.npz") as f:
     for k, v in arrays.items():
       np.testing.assert_array_equal(f[k], v)
+
+
+def test_written_files_get_the_mode_open_gives(tmp_path, rng):
+  """0666 less the umask, as `open(path, "w")` creates it (mkstemp alone gives 0600)."""
+  mask = int(rng.choice([0o022, 0o002, 0o077]))
+  old = os.umask(mask)
+  try:
+    atomicio.atomic_write(tmp_path / "a.bin", lambda f: f.write(b"x"))
+    with open(tmp_path / "b.bin", "w") as f:
+      f.write("x")
+  finally:
+    os.umask(old)
+  assert (tmp_path / "a.bin").stat().st_mode & 0o777 == (tmp_path / "b.bin").stat().st_mode & 0o777
+  assert (tmp_path / "a.bin").stat().st_mode & 0o777 == 0o666 & ~mask
