@@ -109,12 +109,16 @@ class _Setting:
       self.world = World(scene)
       self._pile_up(qpos, rng)
 
-  def left(self) -> bool:
-    """An object on the table has left the scene's area."""
+  def _left_objects(self) -> np.ndarray:
+    """[n] bool: the objects on the table that have left the scene's area."""
     positions = self.world.exec.object_positions()
     out = (sc.left_corridor(positions) if self.cfg.scene == "paper"
            else sc.left_workspace(positions, PILE_CENTER))
-    return bool(np.any(out & ~self.world.exec.removed))
+    return out & ~self.world.exec.removed
+
+  def left(self) -> bool:
+    """An object on the table has left the scene's area."""
+    return bool(np.any(self._left_objects()))
 
   def _pile_up(self, qpos, rng, tries: int = 20) -> None:
     """Resets the executor to the pile at `qpos`, dropping it again (with `rng`) while an object
@@ -127,8 +131,7 @@ class _Setting:
         return
       qpos = sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD)
     self.world.exec.reset(qpos)
-    out = np.where(sc.left_workspace(self.world.exec.object_positions(), PILE_CENTER))[0]
-    for objects in (out, np.arange(len(self.world.scene.objects))):
+    for objects in (np.where(self._left_objects())[0], np.arange(len(self.world.scene.objects))):
       self.world.exec.reset(sc.place_back(self.world.scene, self.world.exec.data.qpos, objects,
                                           rng, PILE_CENTER, 2 * PILE_SPREAD))
       if not self.left():
