@@ -109,10 +109,61 @@ def test_agent_bad_input(tmp_path):
     kr.KernelRLAgent.load(tmp_path / "other.npz")
 
 
+def _lists_kernel(lists, data, eps):
+  """[N, K, N] bool box kernel read off the neighbour lists: entry (i, k, j) iff j is in the list
+  of candidate k of state i <= t and its stored d^2 <= eps_type^2 (float32, as the agent)."""
+  n, k, _ = data.features.shape
+  eps = np.asarray(eps, np.float32)
+  threshold = np.where(data.types == kr.GRASP, eps[0], eps[1]).astype(np.float32) ** 2
+  valid = data.candidate_mask & (np.arange(n) <= int(data.t))[:, None]
+  edge = (np.asarray(lists.sq_dist) <= threshold[..., None]) & valid[..., None]
+  kernel = np.zeros((n, k, n + 1), bool)
+  i, kk, m = np.nonzero(edge)
+  kernel[i, kk, np.asarray(lists.index)[i, kk, m]] = True
+  return kernel[..., :n]
+
+
+def _boundary_pairs(data, eps):
+  """[N, K, N] bool: (candidate, executed action) pairs of a type whose float64 squared distance is
+  within float32 rounding of eps_type^2. There the box kernel's d <= eps is decided by how d^2 was
+  rounded, and the lists (sums of squared differences) and the dense kernel (norms minus twice the
+  dot product) may round either way."""
+  f = data.features.astype(np.float64)
+  t = int(data.t)
+  g = f[np.arange(len(f)), data.executed]  # [N, F] executed actions
+  d2 = np.sum(np.square(f[:, :, None, :] - g[None, None, :, :]), axis=-1)
+  scale = np.sum(f * f, axis=-1)[:, :, None] + np.sum(g * g, axis=-1)[None, None, :]
+  eps2 = np.where(data.types == kr.GRASP, eps[0], eps[1]).astype(np.float64)[..., None] ** 2
+  same = data.types[:, :, None] == data.types[np.arange(len(f)), data.executed][None, None, :]
+  return same & (np.abs(d2 - eps2) <= 1e-5 * (eps2 + scale)) & (np.arange(len(f)) < t)
+
+
+def _reference_q(kernel, data, learner, gamma=0.5):
+  """Q_hat(s_t, .) and the kernel counts of the current state from a given [N, K, N] kernel, by
+  the package's separate stages: policy iteration with LU solves ("model") or eq. 1 on the
+  completed returns ("value_regression")."""
+  n = data.features.shape[0]
+  t = int(data.t)
+  counts = kernel[t].sum(-1).astype(np.float32)
+  if learner == "model":
+    plan = kr.policy_iteration(kernel, data.rewards, data.terminal, gamma, data.candidate_mask,
+                               np.arange(n) <= t)
+    return np.asarray(plan.q)[t], counts
+  returns, complete = map(np.asarray, kr.discounted_returns(data.rewards, data.terminal, t, gamma))
+  w = (kernel[t] & complete[None, :]).astype(np.float64)
+  q = np.where(w.sum(-1) > 0, w @ returns / np.maximum(w.sum(-1), 1), 0.0)
+  return np.where(data.candidate_mask[t], q, 0.0), counts
+
+
 @pytest.mark.parametrize("learner", kr.LEARNERS)
 def test_lists_agent_decides_as_the_dense_kernel(rng, learner):
   """Each step of the incremental lists (one state, one transition at a time) and the warm-started
-  value iteration against today's dense decision on the same data, on fresh random worlds."""
+  value iteration against today's dense decision on the same data, on fresh random worlds.
+
+  The kernels must agree at every pair off the eps boundary. A pair on it (the bandwidth search
+  puts eps at data distances: the top of its ladder is the largest one) may fall either side in
+  float32, and does in about one step in six; at such a step Q is checked against policy iteration
+  (or eq. 1) on the lists' kernel instead of against the dense decision."""
   env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F)
   agent = kr.KernelRLAgent(F, K, learner=learner, initial_capacity=24, seed=int(rng.integers(99)))
   for _ in range(20):
@@ -123,11 +174,18 @@ def test_lists_agent_decides_as_the_dense_kernel(rng, learner):
     data = jax.tree.map(np.array, agent.dataset)  # copies: the agent donates its buffers
     dense = kr.decide(data, eps, key, learner=learner)
     got = agent.last_decision
-    np.testing.assert_array_equal(np.asarray(got.counts), np.asarray(dense.counts))
-    np.testing.assert_allclose(np.asarray(got.q), np.asarray(dense.q), atol=2e-5)
-    scores = np.sort(np.asarray(dense.scores)[np.isfinite(dense.scores)])
-    if np.any(np.isposinf(dense.scores)) or len(scores) < 2 or scores[-1] - scores[-2] > 1e-4:
-      assert action == int(dense.action)
+    lists_kernel = _lists_kernel(agent.neighbours, data, eps)
+    differ = lists_kernel != np.asarray(kr.candidate_kernel(data, eps))
+    assert not np.any(differ & ~_boundary_pairs(data, eps)), np.argwhere(differ)
+    if differ.any():
+      q, counts = _reference_q(lists_kernel, data, learner)
+    else:
+      q, counts = np.asarray(dense.q), np.asarray(dense.counts)
+      scores = np.sort(np.asarray(dense.scores)[np.isfinite(dense.scores)])
+      if np.any(np.isposinf(dense.scores)) or len(scores) < 2 or scores[-1] - scores[-2] > 1e-4:
+        assert action == int(dense.action)
+    np.testing.assert_array_equal(np.asarray(got.counts), counts)
+    np.testing.assert_allclose(np.asarray(got.q), q, atol=2e-5)
     agent.observe(*env.step(action))
   lists = agent.neighbours
   want = kr.neighbour_lists(jax.tree.map(np.array, agent.dataset), lists.width)
