@@ -82,3 +82,32 @@ def test_neighbour_lists_bad_input(rng):
   with pytest.raises(ValueError, match="values"):
     kr.decide(data, [1.0, 1.0], jax.random.key(0), neighbours=kr.neighbour_lists(data, 8),
               values=np.zeros(3))
+
+
+def test_short_lists_merged_one_transition_at_a_time_equal_the_lists_built_from_scratch(rng):
+  """Lists of 3 fill within a few steps; from then a transition enters only the lists whose last
+  entry is farther, and the farthest entry drops out. The agent's lists, step by step, against the
+  lists built from scratch (top_k over every executed action)."""
+  import toy_clutter  # pylint: disable=import-outside-toplevel
+  k, f, width = 6, 4, 3
+  env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), k, f)
+  agent = kr.KernelRLAgent(f, k, initial_capacity=40, max_neighbours=width, retune_every=0,
+                           eps=(1.0, 1.0), seed=int(rng.integers(99)))
+  entered = []
+  for _ in range(39):
+    features, types = env.candidates()
+    action = agent.choose(features, types)
+    before = jax.tree.map(np.array, agent.neighbours)
+    agent.observe(*env.step(action))
+    data = jax.tree.map(np.array, agent.dataset)
+    j = agent.t - 1
+    g = data.features[j, data.executed[j]]
+    same = data.candidate_mask & (data.types == data.types[j, data.executed[j]])
+    d = np.where(same & (np.arange(len(same)) <= j)[:, None],
+                 np.sum(np.square(data.features - g), -1), np.inf)
+    entered.append(np.mean(d[: j + 1] < before.sq_dist[: j + 1, :, -1]))
+    want = kr.neighbour_lists(data, width)
+    rows = agent.t  # states 0 .. t - 1 hold lists; row t has no state yet
+    np.testing.assert_array_equal(np.asarray(agent.neighbours.sq_dist)[:rows], want.sq_dist[:rows])
+    np.testing.assert_array_equal(np.asarray(agent.neighbours.index)[:rows], want.index[:rows])
+  assert min(entered[-10:]) < 0.5  # full lists: most transitions enter a minority of them
