@@ -61,6 +61,9 @@ class Config:
   pile_sizes: tuple[float, float] = (0.018, 0.035)
   """Half sizes [m] of the pile's objects: at least 3.6 cm across, taller than the 3 cm of §8's
   height threshold however they lie, at most 7 cm, narrower than the hand opens (8 cm)."""
+  cv_rule: str = "min"
+  """How the bandwidth search picks: "min" (the paper) or "one_se" (the largest bandwidth within
+  one standard error of the least; `kernel_rl.loso_bandwidth_search`)."""
 
   def __post_init__(self):
     for name in ("steps", "repetitions", "pile_objects"):
@@ -77,6 +80,8 @@ class Config:
                        f"got {list(self.learners)}")
     if not 0.0 <= self.gamma < 1.0:
       raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")
+    if self.cv_rule not in kr.RULES:
+      raise ValueError(f"cv_rule must be one of {list(kr.RULES)}, got {self.cv_rule!r}")
 
 
 # cold: the step was the first of its process, so its decision_s includes the compilations.
@@ -188,7 +193,12 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
   # Capacity for the whole run: its programs compile once, before the first decision.
   agent = kr.KernelRLAgent.resume(agent_path, feature_dim=ft.FEATURE_DIM,
                                   num_candidates=act.NUM_CANDIDATES, learner=learner,
-                                  gamma=cfg.gamma, seed=rep, initial_capacity=cfg.steps + 1)
+                                  gamma=cfg.gamma, seed=rep, initial_capacity=cfg.steps + 1,
+                                  cv_rule=cfg.cv_rule)
+  for name, want in (("gamma", cfg.gamma), ("cv_rule", cfg.cv_rule)):
+    if agent.config[name] != want:
+      raise ValueError(f"{agent_path} was run with {name} = {agent.config[name]!r}, not {want!r}: "
+                       f"resume it with the same setting or choose another --out")
   setting = _Setting(cfg, rep)
   world = setting.world
   c = agent.config

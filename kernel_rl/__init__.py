@@ -11,7 +11,7 @@ or, online, `KernelRLAgent` (choose / observe / save / load). Every stage is als
 """
 
 from kernel_rl._src.agent import KernelRLAgent
-from kernel_rl._src.bandwidth import (TARGETS, BandwidthSearch, loso_bandwidth_search,
+from kernel_rl._src.bandwidth import (RULES, TARGETS, BandwidthSearch, loso_bandwidth_search,
                                       loso_bellman_error)
 from kernel_rl._src.bellman import SOLVE_METHODS, bellman_solve
 from kernel_rl._src.dataset import GRASP, PUSH, Dataset, episode_ids, make_dataset
@@ -32,6 +32,7 @@ __all__ = [
     "Neighbours",
     "PUSH",
     "PolicyIterationResult",
+    "RULES",
     "SOLVE_METHODS",
     "TARGETS",
     "bellman_solve",

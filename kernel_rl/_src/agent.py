@@ -15,7 +15,7 @@ from kernel_rl._src import bandwidth as bw
 from kernel_rl._src import checks
 from kernel_rl._src import dataset as ds
 from kernel_rl._src import neighbours as nbr
-from kernel_rl._src.bandwidth import TARGETS, BandwidthSearch, default_target
+from kernel_rl._src.bandwidth import RULES, TARGETS, BandwidthSearch, default_target
 from kernel_rl._src.dataset import Dataset
 from kernel_rl._src.decision import LEARNERS, Decision, decide_impl, decide_on_lists_impl
 
@@ -23,7 +23,7 @@ _FORMAT = "kernel_rl.agent/1"
 _CONFIG_KEYS = ("feature_dim", "num_candidates", "learner", "gamma", "alpha", "seed",
                 "initial_capacity", "num_folds", "num_halvings", "grid_size", "max_iterations",
                 "solve_method", "retune_every", "cv_target", "engine", "max_neighbours",
-                "retune_growth", "search_window")
+                "retune_growth", "search_window", "cv_rule")
 ENGINES = ("lists", "dense")
 _FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")
 
@@ -137,6 +137,8 @@ class KernelRLAgent:
       transitions (the paper's runs never exceed it; it bounds the search's cost in long runs).
     cv_target: the Bellman target of the bandwidth search, see `loso_bellman_error` (None: the
       learner's default, "optimal" for "model", "empirical" for "value_regression").
+    cv_rule: how the bandwidth search picks among its candidates: "min" (the paper) or "one_se"
+      (the largest within one standard error of the least), see `loso_bandwidth_search`.
     engine: "lists" (sorted neighbour lists kept up to date one state and one transition at a
       time, value iteration warm-started from the previous decision; `neighbour_lists`) or
       "dense" (the kernel and policy iteration recomputed at every decision, `decide`).
@@ -151,7 +153,8 @@ class KernelRLAgent:
                num_folds: int = 16, num_halvings: int = 10, grid_size: int = 8,
                max_iterations: int = 32, solve_method: str = "lu", retune_every: int = 1,
                cv_target: str | None = None, engine: str = "lists", max_neighbours: int = 512,
-               retune_growth: float = 0.0, search_window: int = 512, eps=(0.0, 0.0),
+               retune_growth: float = 0.0, search_window: int = 512, cv_rule: str = "min",
+               eps=(0.0, 0.0),
                path: str | os.PathLike | None = None):
     checks.check_positive_int("feature_dim", feature_dim)
     checks.check_positive_int("num_candidates", num_candidates)
@@ -165,6 +168,7 @@ class KernelRLAgent:
     checks.check_choice("engine", engine, ENGINES)
     cv_target = default_target(learner) if cv_target is None else cv_target
     checks.check_choice("cv_target", cv_target, TARGETS)
+    checks.check_choice("cv_rule", cv_rule, RULES)
     if cv_target == "optimal" and learner != "model":
       raise ValueError(f"cv_target 'optimal' needs learner 'model', got {learner!r}.")
     checks.check_gamma(gamma)
@@ -178,7 +182,7 @@ class KernelRLAgent:
                        max_iterations=int(max_iterations), solve_method=solve_method,
                        retune_every=int(retune_every), cv_target=cv_target, engine=engine,
                        max_neighbours=int(max_neighbours), retune_growth=float(retune_growth),
-                       search_window=int(search_window))
+                       search_window=int(search_window), cv_rule=cv_rule)
     self.path = None if path is None else os.fspath(path)
     self.eps = np.asarray(eps, np.float32)
     self.last_decision: Decision | None = None
@@ -276,7 +280,8 @@ class KernelRLAgent:
                       donate_argnums=(0, 1))
     search = jax.jit(functools.partial(
         _search_program, width=c["search_window"] + 1, learner=c["learner"],
-        target=c["cv_target"], num_folds=c["num_folds"], num_halvings=c["num_halvings"],
+        target=c["cv_target"], rule=c["cv_rule"], num_folds=c["num_folds"],
+        num_halvings=c["num_halvings"],
         grid_size=c["grid_size"]))
     data, lists = jax.eval_shape(lambda: self._data), jax.eval_shape(lambda: self._lists)
     if self._search_values is None or self._search_values.shape[1] != self._search_capacity:
@@ -397,7 +402,8 @@ class KernelRLAgent:
       # files written before these settings existed searched with the paper's "empirical" target
       # and decided on the dense kernel
       config = dict(dict(cv_target="empirical", engine="dense", max_neighbours=512,
-                         retune_growth=0.0, search_window=1 << 30), **meta["config"])
+                         retune_growth=0.0, search_window=1 << 30, cv_rule="min"),
+                    **meta["config"])
       agent = cls(**{key: config[key] for key in _CONFIG_KEYS},
                   eps=data["eps"], path=path if keep_saving else None)
       t = int(meta["t"])

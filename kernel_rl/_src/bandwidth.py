@@ -46,6 +46,11 @@ Choices where the paper is silent (documented, deliberate):
     close values).
   * Ties go to the first candidate in the order of §7: on the ladder (xi, xi/2, ...) the larger,
     smoother bandwidth; on the grid (eps* upwards) eps* itself unless beaten.
+  * `rule` "one_se" (not the paper's; the default is "min") takes instead the largest bandwidth
+    whose error is within one standard error (over the held-out sequences) of the least, the
+    one-standard-error rule of cross-validation (Breiman et al. 1984; Hastie, Tibshirani &
+    Friedman, ESL 2nd ed., §7.10): on a handful of sequences a tiny bandwidth can win by less than
+    the folds' spread (docs/kernel_rl.md, "eps_push collapse").
   * xi_type is the largest distance between executed actions of that type in D_t.
 """
 
@@ -68,6 +73,7 @@ from kernel_rl._src.kernel import (bandwidth_of, data_center, executed_sq_distan
 from kernel_rl._src.regression import discounted_returns, safe_ratio
 
 TARGETS = ("optimal", "empirical")
+RULES = ("min", "one_se")
 
 # Elements of the float32 [N, N] kernels held at once by the vmapped candidates.
 _KERNEL_BATCH_ELEMENTS = 1 << 26
@@ -177,15 +183,20 @@ def _next(v):
 
 
 def _fold_average(folds: _Folds, residual):
-  """Average over held-out sequences of the mean squared residual [N, F] of each -> []."""
+  """Average over held-out sequences of the mean squared residual [N, F] of each, and its standard
+  error (0 with fewer than two sequences) -> [2]."""
   per_fold_count = jnp.sum(folds.test, axis=0)
   per_fold = safe_ratio(jnp.sum(folds.test * residual**2, axis=0), per_fold_count)
   has_test = per_fold_count > 0
-  return safe_ratio(jnp.sum(jnp.where(has_test, per_fold, 0.0)), jnp.sum(has_test))
+  m = jnp.sum(has_test)
+  mean = safe_ratio(jnp.sum(jnp.where(has_test, per_fold, 0.0)), m)
+  var = safe_ratio(jnp.sum(jnp.where(has_test, (per_fold - mean) ** 2, 0.0)), m - 1.0)
+  return jnp.stack([mean, jnp.sqrt(var / jnp.maximum(m, 1.0))])
 
 
 def _empirical_bellman_error(folds: _Folds, eps, gamma, learner, tol, max_iterations):
-  """BE(eps) of the empirical policy pi_hat (§7 as printed), averaged over folds -> []."""
+  """BE(eps) of the empirical policy pi_hat (§7 as printed), averaged over folds, and its standard
+  error -> [2]."""
   threshold = bandwidth_of(folds.exec_types, eps)[:, None] ** 2
   kernel = (folds.sq_dist <= threshold).astype(jnp.float32)  # [N, N], K((s_j,a_j),(s_i,a_i))
   counts = kernel @ folds.train  # [N, F]
@@ -206,8 +217,8 @@ def _empirical_bellman_error(folds: _Folds, eps, gamma, learner, tol, max_iterat
 
 
 def _optimal_bellman_error(folds: _Folds, eps, gamma, values, tol, max_iterations):
-  """BE(eps) of the learned Q*, averaged over folds, and the values V*_train [N, F] (the next
-  candidate's warm start); `values` [N, F] is this one's."""
+  """BE(eps) of the learned Q*, averaged over folds, and its standard error [2], and the values
+  V*_train [N, F] (the next candidate's warm start); `values` [N, F] is this one's."""
   n, k, _ = folds.candidate_sq_dist.shape
   threshold = bandwidth_of(folds.candidate_types, eps)[..., None] ** 2
   kernel = (folds.candidate_sq_dist <= threshold).astype(jnp.float32).reshape(n * k, n)
@@ -249,7 +260,7 @@ def _same_kernel(folds: _Folds, eps_a, eps_b):
 
 
 def _errors(folds, eps_candidates, gamma, learner, target, tol, max_iterations, starts=None):
-  """Average Bellman error of every candidate [E, 2] -> ([E], values).
+  """Average Bellman error and its standard error of every candidate [E, 2] -> ([E, 2], values).
 
   "empirical": vmapped in memory-bounded batches; values None. "optimal": in order, each value
   iteration started from `starts` [E, N, F] (the previous re-tuning's values of the same
@@ -270,7 +281,7 @@ def _errors(folds, eps_candidates, gamma, learner, target, tol, max_iterations, 
       error, values = jax.lax.cond(same, lambda: (prev_error, prev_values), solve)
       return (eps, error, values, jnp.zeros((), bool)), (error, values)
 
-    init = (eps_candidates[0], jnp.zeros((), jnp.float32), jnp.zeros_like(folds.train),
+    init = (eps_candidates[0], jnp.zeros((2,), jnp.float32), jnp.zeros_like(folds.train),
             jnp.ones((), bool))
     _, (errors, values) = jax.lax.scan(step, init, (eps_candidates, starts))
     return errors, values
@@ -290,8 +301,21 @@ def _pick_first_best(values, errors):
   return values[jnp.argmax(tied)]
 
 
-def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_size, tol=1e-6,
-                max_iterations=1000, starts=None):
+def _pick(values, errors, rule):
+  """The candidate `rule` picks from values [E] with errors [E, 2] (mean, standard error): "min"
+  `_pick_first_best`; "one_se" the largest value whose mean is within one standard error of the
+  least (that of the first best)."""
+  if rule == "min":
+    return _pick_first_best(values, errors[:, 0])
+  mean, se = errors[:, 0], errors[:, 1]
+  best = jnp.argmax(mean <= jnp.min(mean) + 1e-6 * jnp.abs(jnp.min(mean)) + 1e-12)
+  limit = mean[best] + se[best]
+  within = mean <= limit + 1e-6 * jnp.abs(limit) + 1e-12
+  return jnp.max(jnp.where(within, values, -jnp.inf))
+
+
+def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_size, rule="min",
+                tol=1e-6, max_iterations=1000, starts=None):
   """The §7 search (jit-friendly, no validation) -> (BandwidthSearch, values).
 
   "optimal": `starts` is None or the `values` of a previous search on data of the same capacity,
@@ -312,10 +336,10 @@ def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_s
       return jnp.stack([values, fixed] if column == 0 else [fixed, values], axis=-1)
 
     ladder_error, ladder_values = errors(pairs(ladder), starts=part(2 * stage))
-    coarse = _pick_first_best(ladder, ladder_error)
+    coarse = _pick(ladder, ladder_error, rule)
     grid = jnp.linspace(coarse, 2.0 * coarse, grid_size)
     grid_error, grid_values = errors(pairs(grid), starts=part(2 * stage + 1))
-    return (_pick_first_best(grid, grid_error), ladder_error, grid, grid_error,
+    return (_pick(grid, grid_error, rule), ladder_error[:, 0], grid, grid_error[:, 0],
             (ladder_values, grid_values))
 
   grasp_ladder = folds.xi[0] * halvings
@@ -332,10 +356,10 @@ def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_s
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "target", "num_folds", "num_halvings",
-                                             "grid_size"))
-def _search(data, gamma, learner, target, num_folds, num_halvings, grid_size):
+                                             "grid_size", "rule"))
+def _search(data, gamma, learner, target, num_folds, num_halvings, grid_size, rule):
   return search_impl(data, gamma, learner=learner, target=target, num_folds=num_folds,
-                     num_halvings=num_halvings, grid_size=grid_size)[0]
+                     num_halvings=num_halvings, grid_size=grid_size, rule=rule)[0]
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "target", "num_folds"))
@@ -364,7 +388,8 @@ def _validate(data, gamma, learner, target, num_folds) -> str:
 
 
 def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "model", gamma=0.5,
-                       num_folds: int = 16, target: str | None = None):
+                       num_folds: int = 16, target: str | None = None,
+                       standard_error: bool = False):
   """Leave-one-sequence-out average Bellman error of candidate bandwidths (Boularias §7).
 
   Args:
@@ -376,9 +401,11 @@ def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "mode
     num_folds: at most this many sequences are held out, one per fold.
     target: "optimal" (Q* by value iteration; "model" only, its default) or "empirical" (the
       empirical policy, §7 as printed; the baseline's default). See the module docstring.
+    standard_error: also return the standard error of each average over the held-out sequences
+      (sample standard deviation / sqrt(sequences); 0 with fewer than two).
 
   Returns:
-    [E] the average Bellman errors.
+    [E] the average Bellman errors, or ([E], [E]) with their standard errors.
   """
   target = _validate(data, gamma, learner, target, num_folds)
   if np.ndim(eps_candidates) != 2 or np.shape(eps_candidates)[1] != 2:
@@ -387,13 +414,14 @@ def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "mode
     e = np.asarray(eps_candidates, np.float64)
     if not np.all(np.isfinite(e)) or np.any(e < 0):
       raise ValueError("eps_candidates must be finite and >= 0.")
-  return _loso_error(ds.as_jax(data), jnp.asarray(eps_candidates, jnp.float32),
-                     jnp.asarray(gamma, jnp.float32), learner, target, num_folds)
+  errors = _loso_error(ds.as_jax(data), jnp.asarray(eps_candidates, jnp.float32),
+                       jnp.asarray(gamma, jnp.float32), learner, target, num_folds)
+  return (errors[:, 0], errors[:, 1]) if standard_error else errors[:, 0]
 
 
 def loso_bandwidth_search(data: ds.Dataset, *, learner: str = "model", gamma=0.5,
                           num_folds: int = 16, num_halvings: int = 10, grid_size: int = 8,
-                          target: str | None = None) -> BandwidthSearch:
+                          target: str | None = None, rule: str = "min") -> BandwidthSearch:
   """Learns (eps_grasp, eps_push) by leave-one-sequence-out cross-validation (Boularias §7).
 
   eps_grasp* minimises the average Bellman error over xi_grasp / 2^n, n = 0 .. num_halvings,
@@ -408,9 +436,12 @@ def loso_bandwidth_search(data: ds.Dataset, *, learner: str = "model", gamma=0.5
     num_halvings: the ladder is xi / 2^n for n = 0 .. num_halvings (10 in the paper).
     grid_size: points of the refinement grid, endpoints included.
     target: the Bellman target, as in `loso_bellman_error`.
+    rule: "min" (the paper: the least error, ties to the first in §7's order) or "one_se" (the
+      largest bandwidth within one standard error of the least; see the module docstring).
   """
   target = _validate(data, gamma, learner, target, num_folds)
   checks.check_positive_int("num_halvings", num_halvings, minimum=0)
   checks.check_positive_int("grid_size", grid_size, minimum=2)
+  checks.check_choice("rule", rule, RULES)
   return _search(ds.as_jax(data), jnp.asarray(gamma, jnp.float32), learner, target, num_folds,
-                 num_halvings, grid_size)
+                 num_halvings, grid_size, rule)

@@ -91,7 +91,7 @@ def discounted_returns(rewards, terminal, t, gamma):
 
 
 def loso_error(features, types, executed, rewards, terminal, sequence, t, eps, gamma, learner,
-               num_folds):
+               num_folds, per_fold=False):
   """§7's average Bellman error by explicit folds and a float64 direct solve per fold."""
   n = len(rewards)
   ef = np.asarray([features[i, executed[i]] for i in range(n)], np.float64)
@@ -123,11 +123,13 @@ def loso_error(features, types, executed, rewards, terminal, sequence, t, eps, g
       v = w @ g
     err = [(rewards[i] + (0.0 if terminal[i] else gamma * v[i + 1]) - v[i]) ** 2 for i in test]
     errors.append(np.mean(err))
+  if per_fold:
+    return errors
   return float(np.mean(errors)) if errors else 0.0
 
 
 def loso_error_optimal(features, types, candidate_mask, executed, rewards, terminal, sequence, t,
-                       eps, gamma, num_folds, sweeps=200):
+                       eps, gamma, num_folds, sweeps=200, per_fold=False):
   """§7's average Bellman error with the Bellman optimality target: per fold, Q* of the kernel MDP
   over the candidates of the complete sequences' states, learned from the training transitions by
   float64 value iteration, residual r_i + gamma max_a Q*(s_{i+1}, a) - Q*(s_i, a_i)."""
@@ -165,6 +167,8 @@ def loso_error_optimal(features, types, candidate_mask, executed, rewards, termi
     err = [(rewards[i] + (0.0 if terminal[i] else gamma * nxt[i]) - q[i, executed[i]]) ** 2
            for i in test]
     errors.append(np.mean(err))
+  if per_fold:
+    return errors
   return float(np.mean(errors)) if errors else 0.0
 
 

@@ -29,6 +29,65 @@ def test_loso_error_matches_reference(rng, learner, target):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("learner, target", [("model", "empirical"), ("model", "optimal"),
+                                             ("value_regression", "empirical")])
+def test_loso_standard_error_matches_reference(rng, learner, target):
+  """The spread of the held-out sequences' errors: sample std / sqrt(sequences), from the
+  reference's explicit folds."""
+  n = int(rng.integers(16, 28))
+  a = ref.random_arrays(rng, n, 3, 3, t=n)
+  data = kr.make_dataset(**a)
+  eps = np.stack([ref.random_eps(rng, 0, 10) for _ in range(3)])
+  num_folds = int(rng.choice([3, 64]))
+  mean, se = map(np.asarray, kr.loso_bellman_error(data, eps, learner=learner, target=target,
+                                                   num_folds=num_folds, standard_error=True))
+  for e, got_mean, got_se in zip(eps, mean, se):
+    if target == "optimal":
+      folds = ref.loso_error_optimal(a["features"], a["types"], a["candidate_mask"], a["executed"],
+                                     a["rewards"], a["terminal"], a["sequence"], n, e, 0.5,
+                                     num_folds, per_fold=True)
+    else:
+      folds = ref.loso_error(a["features"], a["types"], a["executed"], a["rewards"], a["terminal"],
+                             a["sequence"], n, e, 0.5, learner, num_folds, per_fold=True)
+    want_se = np.std(folds, ddof=1) / np.sqrt(len(folds)) if len(folds) > 1 else 0.0
+    np.testing.assert_allclose(got_mean, np.mean(folds), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(got_se, want_se, rtol=1e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("target", ["empirical", "optimal"])
+def test_one_se_rule_takes_the_largest_bandwidth_within_one_standard_error(rng, target):
+  """rule="one_se": at each of §7's four stages, the largest candidate whose average error is
+  within one standard error of the least, re-derived from `loso_bellman_error` on the search's own
+  candidates (a candidate within float noise, 1e-4, of the limit may go either way)."""
+  a = ref.random_arrays(rng, 30, 3, 3, t=29)
+  data = kr.make_dataset(**a)
+  s = kr.loso_bandwidth_search(data, target=target, num_halvings=6, grid_size=5, rule="one_se")
+  stages = ((s.grasp_ladder, np.zeros(7)), (s.grasp_grid, np.zeros(5)),
+            (s.push_ladder, np.full(7, float(s.eps[0]))),
+            (s.push_grid, np.full(5, float(s.eps[0]))))
+  picked = []
+  for column, (values, other) in zip((0, 0, 1, 1), stages):
+    values = np.asarray(values, np.float64)
+    pairs = np.stack([values, other] if column == 0 else [other, values], -1)
+    mean, se = map(np.asarray, kr.loso_bellman_error(data, pairs, target=target,
+                                                     standard_error=True))
+    best = int(np.argmin(mean))
+    limit = mean[best] + se[best]
+    noise = 1e-4 * (abs(limit) + 1e-3)
+    sure = values[mean <= limit - noise]  # inside for certain
+    maybe = values[mean <= limit + noise]
+    picked.append((sure.max() if len(sure) else values[best], maybe.max()))
+  # the grids refine [eps*, 2 eps*] from the ladders' picks
+  np.testing.assert_allclose(s.grasp_grid[0], s.grasp_grid[-1] / 2, rtol=1e-6)
+  assert picked[0][0] - 1e-6 <= float(s.grasp_grid[0]) <= picked[0][1] + 1e-6
+  assert picked[1][0] - 1e-6 <= float(s.eps[0]) <= picked[1][1] + 1e-6
+  assert picked[2][0] - 1e-6 <= float(s.push_grid[0]) <= picked[2][1] + 1e-6
+  assert picked[3][0] - 1e-6 <= float(s.eps[1]) <= picked[3][1] + 1e-6
+  # and never a smaller bandwidth than the least error's
+  default = kr.loso_bandwidth_search(data, target=target, num_halvings=6, grid_size=5)
+  assert float(s.grasp_grid[0]) >= float(default.grasp_grid[0]) - 1e-6
+
+
 def test_model_default_target_is_optimal(rng):
   a = ref.random_arrays(rng, 20, 3, 3, t=19)
   data = kr.make_dataset(**a)
@@ -130,6 +189,8 @@ def test_bandwidth_bad_input(rng):
     kr.loso_bandwidth_search(data, num_folds=0)
   with pytest.raises(ValueError, match="grid_size"):
     kr.loso_bandwidth_search(data, grid_size=1)
+  with pytest.raises(ValueError, match="rule"):
+    kr.loso_bandwidth_search(data, rule="1se")
   with pytest.raises(ValueError, match="learner"):
     kr.loso_bandwidth_search(data, learner="td")
   with pytest.raises(ValueError, match="executed"):

@@ -71,10 +71,24 @@ def test_one_step_run_writes_its_summary(tmp_path):
   assert len(summary["model"]["total_reward"]) == 1
 
 
+@pytest.mark.slow
+def test_resume_with_another_bandwidth_rule_is_refused(tmp_path):
+  env = dict(os.environ, PYTHONPATH=ROOT)
+  args = [sys.executable, SCRIPT, "--steps", "1", "--repetitions", "1", "--learners", "model",
+          "--out", str(tmp_path)]
+  first = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
+  assert first.returncode == 0, first.stderr[-2000:]
+  again = subprocess.run(args + ["--resume", "--cv-rule", "one_se"], env=env, capture_output=True,
+                         text=True, timeout=600)
+  assert again.returncode != 0
+  assert "cv_rule = 'min', not 'one_se'" in again.stderr, again.stderr[-2000:]
+
+
 @pytest.mark.parametrize("flags, field", [(["--steps", "0"], "steps"),
                                           (["--repetitions", "0"], "repetitions"),
                                           (["--learners", "cover_tree"], "learners"),
-                                          (["--gamma", "1.0"], "gamma")])
+                                          (["--gamma", "1.0"], "gamma"),
+                                          (["--cv-rule", "1se"], "cv_rule")])
 def test_bad_settings_are_refused_naming_the_field(tmp_path, flags, field):
   proc = subprocess.run([sys.executable, SCRIPT, *flags, "--out", str(tmp_path / "out")],
                         env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
