@@ -93,9 +93,9 @@ def main(argv=None):
   }
   print(json.dumps({k: v for k, v in result.items() if k != "progress"}, indent=1))
   if args.json:
-    from ppo import checkpoint  # pylint: disable=import-outside-toplevel
+    import atomicio  # pylint: disable=import-outside-toplevel
 
-    checkpoint.atomic_write(args.json, lambda f: json.dump(result, f, indent=1), mode="w")
+    atomicio.write_json(args.json, result, indent=1, allow_nan=True)
   return result
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import sys
 
 import numpy as np
@@ -159,8 +158,8 @@ def main(argv=None):
           f"{cell(swp)} | {rnd[2]} / {scr[2] if scr else '-'} / {swp[2]} | "
           f"{r['budget_contacts']} / {r['budget_rows']} |")
   if args.json:
-    with open(args.json, "w") as f:
-      json.dump(rows, f, indent=1)
+    import atomicio  # pylint: disable=import-outside-toplevel
+    atomicio.write_json(args.json, rows, indent=1, allow_nan=True)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ on a shared machine the slower runs measure the neighbours.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import platform
 import time
@@ -237,11 +236,13 @@ def main(cfg: Config) -> list[dict]:
           f"{r['dense_search_run_s']:>14.3f} {r['dense_vs_paper']:>6.2f} | "
           f"{r['max_q_difference']:>7.1e} {r['load_average']:>4.1f}", flush=True)
   if cfg.json:
-    with open(cfg.json, "w", encoding="utf-8") as f:
-      json.dump(dict(paper_seconds_per_decision=PAPER_SECONDS_PER_DECISION, jax=jax.__version__,
-                     xla_flags=os.environ.get("XLA_FLAGS", ""),
-                     openblas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
-                     config=dataclasses.asdict(cfg), results=rows), f, indent=2)
+    import atomicio  # pylint: disable=import-outside-toplevel
+    atomicio.write_json(cfg.json, dict(paper_seconds_per_decision=PAPER_SECONDS_PER_DECISION,
+                                       jax=jax.__version__,
+                                       xla_flags=os.environ.get("XLA_FLAGS", ""),
+                                       openblas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+                                       config=dataclasses.asdict(cfg), results=rows),
+                        allow_nan=True)
   return rows
 
 

@@ -28,7 +28,8 @@ import tyro
 
 import mjx_envs
 import ppo
-from ppo import checkpoint, sharding
+import atomicio
+from ppo import sharding
 from ppo.sweep import TaskOptions, make_env, physics_record, run_functions
 
 
@@ -119,7 +120,7 @@ def main() -> None:
         "physics": physics_record(env),
         "rows": rows,
     }
-    checkpoint.atomic_write(cfg.json, lambda f: json.dump(record, f, indent=2), mode="w")
+    atomicio.write_json(cfg.json, record, allow_nan=True)
 
 
 if __name__ == "__main__":

@@ -276,9 +276,9 @@ def main(argv=None):
                  "python": platform.python_version(), "xla_flags": os.environ.get("XLA_FLAGS", "")},
         "rows": rows,
     }
-    from ppo import checkpoint  # pylint: disable=import-outside-toplevel
+    import atomicio  # pylint: disable=import-outside-toplevel
 
-    checkpoint.atomic_write(args.json, lambda f: json.dump(record, f, indent=2), mode="w")
+    atomicio.write_json(args.json, record, allow_nan=True)
 
 
 if __name__ == "__main__":
