@@ -154,8 +154,7 @@ class KernelRLAgent:
                max_iterations: int = 32, solve_method: str = "lu", retune_every: int = 1,
                cv_target: str | None = None, engine: str = "lists", max_neighbours: int = 512,
                retune_growth: float = 0.0, search_window: int = 512, cv_rule: str = "min",
-               eps=(0.0, 0.0),
-               path: str | os.PathLike | None = None):
+               eps=(0.0, 0.0), path: str | os.PathLike | None = None):
     checks.check_positive_int("feature_dim", feature_dim)
     checks.check_positive_int("num_candidates", num_candidates)
     checks.check_positive_int("initial_capacity", initial_capacity, minimum=2)
@@ -281,8 +280,7 @@ class KernelRLAgent:
     search = jax.jit(functools.partial(
         _search_program, width=c["search_window"] + 1, learner=c["learner"],
         target=c["cv_target"], rule=c["cv_rule"], num_folds=c["num_folds"],
-        num_halvings=c["num_halvings"],
-        grid_size=c["grid_size"]))
+        num_halvings=c["num_halvings"], grid_size=c["grid_size"]))
     data, lists = jax.eval_shape(lambda: self._data), jax.eval_shape(lambda: self._lists)
     if self._search_values is None or self._search_values.shape[1] != self._search_capacity:
       self._search_values = jnp.zeros(self._search_values_shape(), jnp.float32)

@@ -290,28 +290,30 @@ def _errors(folds, eps_candidates, gamma, learner, target, tol, max_iterations, 
   return jax.lax.map(one, eps_candidates, batch_size=batch), None
 
 
-def _pick_first_best(values, errors):
-  """The first candidate, in the order of §7, whose error is the least (up to float32 noise).
+def _within(errors, limit):
+  """errors <= limit up to float32 noise."""
+  return errors <= limit + 1e-6 * jnp.abs(limit) + 1e-12
+
+
+def _first_best(errors):
+  """Index of the first candidate, in the order of §7, whose error is the least (up to float32
+  noise).
 
   The ladder runs xi, xi/2, ..., so a tie there keeps the larger, smoother bandwidth; the grid
   runs from eps* up, so the refinement moves away from eps* only for a strictly lower error.
   """
-  best = jnp.min(errors)
-  tied = errors <= best + 1e-6 * jnp.abs(best) + 1e-12
-  return values[jnp.argmax(tied)]
+  return jnp.argmax(_within(errors, jnp.min(errors)))
 
 
 def _pick(values, errors, rule):
   """The candidate `rule` picks from values [E] with errors [E, 2] (mean, standard error): "min"
-  `_pick_first_best`; "one_se" the largest value whose mean is within one standard error of the
-  least (that of the first best)."""
-  if rule == "min":
-    return _pick_first_best(values, errors[:, 0])
+  the first best (`_first_best`); "one_se" the largest value whose mean is within one standard
+  error of the least (that of the first best)."""
   mean, se = errors[:, 0], errors[:, 1]
-  best = jnp.argmax(mean <= jnp.min(mean) + 1e-6 * jnp.abs(jnp.min(mean)) + 1e-12)
-  limit = mean[best] + se[best]
-  within = mean <= limit + 1e-6 * jnp.abs(limit) + 1e-12
-  return jnp.max(jnp.where(within, values, -jnp.inf))
+  best = _first_best(mean)
+  if rule == "min":
+    return values[best]
+  return jnp.max(jnp.where(_within(mean, mean[best] + se[best]), values, -jnp.inf))
 
 
 def search_impl(data, gamma, *, learner, target, num_folds, num_halvings, grid_size, rule="min",
