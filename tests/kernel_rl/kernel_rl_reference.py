@@ -221,3 +221,17 @@ def random_arrays(rng, n, k, f, t, push_prob=0.6, levels=2):
 def random_eps(rng, low=1, high=12):
   """(eps_grasp, eps_push) with eps^2 half-way between integers."""
   return np.sqrt(rng.integers(low, high, size=2) + 0.5).astype(np.float32)
+
+
+def kernel_from_lists(lists, n, types, mask, eps):
+  """[N, K, N] bool kernel read off neighbour lists by plain loops: entry (i, a, j) iff mask[i, a]
+  and j is in the list of (i, a) with stored d^2 <= eps_type^2 (independent of the list code's own
+  mask)."""
+  index, sq = np.asarray(lists.index), np.asarray(lists.sq_dist)
+  out = np.zeros(index.shape[:2] + (n,), bool)
+  for i in range(index.shape[0]):
+    for a in range(index.shape[1]):
+      for m in range(index.shape[2]):
+        if mask[i, a] and sq[i, a, m] <= eps[types[i, a]] ** 2:
+          out[i, a, index[i, a, m]] = True
+  return out

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import kernel_rl as kr
+import kernel_rl_reference as ref
 import toy_clutter
 from compile_counter import CompileCounter
 
@@ -109,20 +110,6 @@ def test_agent_bad_input(tmp_path):
     kr.KernelRLAgent.load(tmp_path / "other.npz")
 
 
-def _lists_kernel(lists, data, eps):
-  """[N, K, N] bool box kernel read off the neighbour lists: entry (i, k, j) iff j is in the list
-  of candidate k of state i <= t and its stored d^2 <= eps_type^2 (float32, as the agent)."""
-  n, k, _ = data.features.shape
-  eps = np.asarray(eps, np.float32)
-  threshold = np.where(data.types == kr.GRASP, eps[0], eps[1]).astype(np.float32) ** 2
-  valid = data.candidate_mask & (np.arange(n) <= int(data.t))[:, None]
-  edge = (np.asarray(lists.sq_dist) <= threshold[..., None]) & valid[..., None]
-  kernel = np.zeros((n, k, n + 1), bool)
-  i, kk, m = np.nonzero(edge)
-  kernel[i, kk, np.asarray(lists.index)[i, kk, m]] = True
-  return kernel[..., :n]
-
-
 def _boundary_pairs(data, eps):
   """[N, K, N] bool: (candidate, executed action) pairs of a type whose float64 squared distance is
   within float32 rounding of eps_type^2. There the box kernel's d <= eps is decided by how d^2 was
@@ -174,7 +161,9 @@ def test_lists_agent_decides_as_the_dense_kernel(rng, learner):
     data = jax.tree.map(np.array, agent.dataset)  # copies: the agent donates its buffers
     dense = kr.decide(data, eps, key, learner=learner)
     got = agent.last_decision
-    lists_kernel = _lists_kernel(agent.neighbours, data, eps)
+    n = len(data.rewards)
+    lists_kernel = ref.kernel_from_lists(agent.neighbours, n, data.types, data.candidate_mask
+                                         & (np.arange(n) <= int(data.t))[:, None], eps)
     differ = lists_kernel != np.asarray(kr.candidate_kernel(data, eps))
     assert not np.any(differ & ~_boundary_pairs(data, eps)), np.argwhere(differ)
     if differ.any():

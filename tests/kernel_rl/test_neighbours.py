@@ -6,24 +6,13 @@ import pytest
 
 import kernel_rl as kr
 import kernel_rl_reference as ref
+import toy_clutter
 
 
 def _dataset(rng, n=16, k=4, f=3, t=None):
   t = int(rng.integers(4, n)) if t is None else t
   arrays = ref.random_arrays(rng, n, k, f, t)
   return kr.make_dataset(**arrays), arrays
-
-
-def _dense_from_lists(lists, n, types, mask, eps):
-  """[N, K, N] bool kernel read off the lists (independent of the list code's own mask)."""
-  index, sq = np.asarray(lists.index), np.asarray(lists.sq_dist)
-  out = np.zeros(index.shape[:2] + (n,), bool)
-  for i in range(index.shape[0]):
-    for a in range(index.shape[1]):
-      for m in range(index.shape[2]):
-        if mask[i, a] and sq[i, a, m] <= eps[types[i, a]] ** 2:
-          out[i, a, index[i, a, m]] = True
-  return out
 
 
 def test_full_lists_hold_the_kernel_at_every_eps(rng):
@@ -37,7 +26,7 @@ def test_full_lists_hold_the_kernel_at_every_eps(rng):
       eps = ref.random_eps(rng, 0, 10)
       want = ref.candidate_kernel(a["features"], a["types"], a["candidate_mask"], a["executed"], t,
                                   eps)
-      got = _dense_from_lists(lists, n, a["types"], a["candidate_mask"] & (np.arange(n) <= t)[:, None],
+      got = ref.kernel_from_lists(lists, n, a["types"], a["candidate_mask"] & (np.arange(n) <= t)[:, None],
                               eps)
       np.testing.assert_array_equal(got, want)
 
@@ -88,7 +77,6 @@ def test_short_lists_merged_one_transition_at_a_time_equal_the_lists_built_from_
   """Lists of 3 fill within a few steps; from then a transition enters only the lists whose last
   entry is farther, and the farthest entry drops out. The agent's lists, step by step, against the
   lists built from scratch (top_k over every executed action)."""
-  import toy_clutter  # pylint: disable=import-outside-toplevel
   k, f, width = 6, 4, 3
   env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), k, f)
   agent = kr.KernelRLAgent(f, k, initial_capacity=40, max_neighbours=width, retune_every=0,
