@@ -1,0 +1,20 @@
+# GPU calls for issue #19 after stage.sh (carry .w1) and with .w2 carried by the first of them (MuJoCo
+# Warp complete from then on): the thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
+# program per task, the next task compiling while this one trains) of each task in $TASKS on warp, 256
+# envs per run, `attach` on. The distractor formations start from grasp_extraction's CPU policy
+# (results/cpu/issue19/source, as the CPU rows of docs/results.md). Falls back to MJX-JAX if warp fails.
+#   TASKS="extraction_distractors_a extraction_distractors_b" TRAIN=190 bash benchmarks/gpu/grid19.sh
+source benchmarks/gpu/setup.sh
+export WARP_CACHE_PATH=/tmp/warpcache
+SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
+INIT="{\"extraction_distractors_a\": \"$SRC\", \"extraction_distractors_b\": \"$SRC\", \"extraction_distractors_random\": \"$SRC\"}"
+grid() {  # backend, seconds left for the whole command
+  timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
+    --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --updates-per-chunk 2 \
+    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out /tmp/runs \
+    --results $R/results 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
+  return ${PIPESTATUS[0]}
+}
+python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
+ls $R/results 2>/dev/null | grep -q json || { echo "no warp row: MJX-JAX"; grid mjx $(( ${LIMIT:-570} - SECONDS )); }
+pack
