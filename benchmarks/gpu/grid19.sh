@@ -1,5 +1,5 @@
-# GPU calls for issue #19 after stage.sh (carry .w1) and with .w2 carried by the first of them (MuJoCo
-# Warp complete from then on): the thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
+# GPU calls for issue #19, after stage.sh twice (.w1, .w2): the first carries .w3 (MuJoCo complete from
+# then on), later ones nothing. The thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
 # program per task, the next task compiling while this one trains) of each task in $TASKS on warp, 256
 # envs per run, `attach` on. The distractor formations start from grasp_extraction's CPU policy
 # (results/cpu/issue19/source, as the CPU rows of docs/results.md). Falls back to MJX-JAX if warp fails.

@@ -1,4 +1,4 @@
-# Second GPU call (carry .w2; MuJoCo Warp complete after it): issue #16's table, our side. Env steps/s of
+# Third GPU call (carry .w3; MuJoCo and MuJoCo Warp complete after it): issue #16's table, our side. Env steps/s of
 # the full env step beside the task's bare physics, warp at 2048-32768 envs and MJX-JAX at 8192, for 1, 3
 # and 6 cubes and object_isolation; then PPO training on warp. About 9 minutes.
 source benchmarks/gpu/setup.sh

@@ -1,4 +1,4 @@
-# The second call cut to about 6 minutes, for a lease with little time left (carry .w2 after stage.sh):
+# The second call cut to about 6 minutes, for a lease with little time left (carry .w3 after stage.sh twice):
 # warp env step beside bare physics for 1 and 6 cubes and object_isolation, MJX-JAX's env step of the
 # 6-cube scene, and PPO training on warp of a 6-cube task.
 source benchmarks/gpu/setup.sh

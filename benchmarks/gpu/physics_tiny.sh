@@ -1,4 +1,4 @@
-# The second call cut to about 3 minutes, for a lease nearly spent (carry .w2 after stage.sh): warp's env
+# The second call cut to about 3 minutes, for a lease nearly spent (carry .w3 after stage.sh twice): warp's env
 # step beside its bare physics for 1 and 6 cubes at 8192 envs, and MJX-JAX's env step of the 6-cube scene.
 source benchmarks/gpu/setup.sh
 timeout 100 python3 benchmarks/env_throughput.py --tasks extraction_distractors_a,reach_random_cube --backends warp \

@@ -1,4 +1,4 @@
-# Third GPU call (carry .w3: Playground and the mesh-free Menagerie Panda): our warp env step beside
+# Third or fourth GPU call (after .w3, which also holds Playground and the mesh-free Menagerie Panda): our warp env step beside
 # Playground's PandaPickCube on MJX-JAX and MuJoCo Warp in the same process (pg_ratio), 8192 and 32768
 # envs (about 3.5 minutes); then, with GRID_TASKS set, the thesis grid of those tasks on warp (issue #19).
 source benchmarks/gpu/setup.sh
