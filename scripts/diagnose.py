@@ -133,6 +133,32 @@ def summarize(trace, scales, reward_scale: float, gamma: float, clip_share=None)
   return record
 
 
+def saved_policy_action(saved, observation_size: int, stochastic: bool):
+  """jit(obs [N, D], key) -> [N, A] env actions of a saved policy on a task whose observation has D
+  entries. A policy of an easier task whose observation is a prefix of this one's (`ppo.transfer`)
+  acts on the first entries: what the same policy widened by `--init-from` does before training."""
+  import jax  # pylint: disable=import-outside-toplevel
+
+  from ppo import normalization  # pylint: disable=import-outside-toplevel
+  from ppo.networks import env_action, sample_action  # pylint: disable=import-outside-toplevel
+
+  size = int(saved.meta["observation_size"])
+  if size > observation_size:
+    raise ValueError(f"--policy: its observation ({size}) is longer than the task's ({observation_size}); "
+                     "it must be the task's own or a prefix of it (ppo.transfer)")
+
+  @jax.jit
+  def policy_action(obs, key):
+    obs = obs[..., :size]
+    norm = normalization.normalize(saved.obs_stats, obs) if saved.normalize_observations else obs
+    mean, log_std = saved.networks.policy(saved.params, norm)
+    if stochastic:
+      mean = sample_action(key, mean, log_std)[0]
+    return env_action(mean)
+
+  return policy_action
+
+
 def main(cfg: DiagnoseConfig) -> dict:
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
@@ -142,7 +168,6 @@ def main(cfg: DiagnoseConfig) -> dict:
 
   import ppo  # pylint: disable=import-outside-toplevel
   from ppo import normalization  # pylint: disable=import-outside-toplevel
-  from ppo.networks import env_action, sample_action  # pylint: disable=import-outside-toplevel
   from mjx_envs import scripted  # pylint: disable=import-outside-toplevel
 
   if cfg.episodes < 1:
@@ -182,17 +207,11 @@ def main(cfg: DiagnoseConfig) -> dict:
   elif cfg.policy == "zero":
     act = lambda state, t: np.zeros((cfg.episodes, env.action_size))
   else:
-    @jax.jit
-    def policy_action(obs, key):
-      norm = normalization.normalize(saved.obs_stats, obs) if saved.normalize_observations else obs
-      mean, log_std = saved.networks.policy(saved.params, norm)
-      if cfg.stochastic:
-        mean = sample_action(key, mean, log_std)[0]
-      return env_action(mean)
-
+    policy_action = saved_policy_action(saved, env.observation_size, cfg.stochastic)
     act = lambda state, t: np.asarray(policy_action(state.obs, jax.random.fold_in(action_key, t)))
     if saved.normalize_observations:
-      clip_share = lambda obs: (np.abs(np.asarray(normalization.normalize(saved.obs_stats, jnp.asarray(obs))))
+      size = int(saved.meta["observation_size"])
+      clip_share = lambda obs: (np.abs(np.asarray(normalization.normalize(saved.obs_stats, jnp.asarray(obs)[..., :size])))
                                 >= normalization.CLIP_OBS - 1e-6).mean()
 
   trace = rollout(env, act, state, env.episode_length, step)
