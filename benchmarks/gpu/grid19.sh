@@ -1,13 +1,14 @@
 # GPU calls for issue #19, after stage.sh twice (.w1, .w2): the first carries .w3 (MuJoCo complete from
 # then on), later ones nothing. The thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
 # program per task, the next task compiling while this one trains) of each task in $TASKS on warp, 256
-# envs per run, `attach` on. The distractor formations start from grasp_extraction's CPU policy
-# (results/cpu/issue19/source, as the CPU rows of docs/results.md). Falls back to MJX-JAX if warp fails.
+# envs per run, `attach` on. Formation A starts from grasp_extraction's CPU policy (results/cpu/issue19/
+# source, as its CPU rows in docs/results.md); B, random and isolation from scratch, where B learns and from
+# that policy does not (docs/tasks.md). Falls back to MJX-JAX if warp fails.
 #   TASKS="extraction_distractors_a extraction_distractors_b" TRAIN=190 bash benchmarks/gpu/grid19.sh
 source benchmarks/gpu/setup.sh
 export WARP_CACHE_PATH=/tmp/warpcache
 SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
-INIT="{\"extraction_distractors_a\": \"$SRC\", \"extraction_distractors_b\": \"$SRC\", \"extraction_distractors_random\": \"$SRC\"}"
+INIT="{\"extraction_distractors_a\": \"$SRC\"}"
 grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
     --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --updates-per-chunk 2 \
