@@ -41,6 +41,8 @@ class CurriculumConfig:
   """Clip ranges."""
   seeds: int = 3
   """Seeds per configuration."""
+  first_seed: int = 0
+  """The first seed (first_seed, first_seed + 1, ...): more seeds of a grid already run."""
   episodes_per_rollout: int = 1
   """Rollout length per update in episodes of the task (n_steps = this x episode length), unless
   --n-steps gives it."""
@@ -106,6 +108,7 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "task_options": cfg.task_options,
       "network": cfg.ppo.network,
       "init_policy": result_init_policy(task, cfg),
+      "seeds": list(range(cfg.first_seed, cfg.first_seed + cfg.seeds)),
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,
@@ -203,6 +206,7 @@ def _sweep_config(task, cfg, mjx_envs, ppo, init_policy=None):
   n_steps = cfg.ppo.n_steps or cfg.episodes_per_rollout * episode_length
   return ppo.SweepConfig(
       task=task, out=cfg.out / task, ent_coefs=cfg.ent_coefs, clip_ranges=cfg.clip_ranges, seeds=cfg.seeds,
+      first_seed=cfg.first_seed,
       total_steps=cfg.total_steps, updates_per_chunk=cfg.updates_per_chunk, task_options=cfg.task_options,
       eval_episodes=cfg.eval_episodes, train_seconds=cfg.train_seconds, init_policy=init_policy,
       ppo=dataclasses.replace(cfg.ppo, n_steps=n_steps), hparams=cfg.hparams,

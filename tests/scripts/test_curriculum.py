@@ -45,3 +45,14 @@ def test_unknown_task_fails_before_training(tmp_path):
   with pytest.raises(ValueError, match="unknown task 'no_such_task'"):
     curriculum.main(curriculum.CurriculumConfig(**{**cfg.__dict__, "tasks": ("reach_random_cube", "no_such_task")}))
   assert not (tmp_path / "bad" / "runs").exists()
+
+
+def test_first_seed_reaches_the_sweep(tmp_path, rng):
+  """--first-seed s --seeds n runs seeds s .. s + n - 1 of every configuration."""
+  import mjx_envs  # pylint: disable=import-outside-toplevel
+
+  first, count = int(rng.integers(1, 100)), int(rng.integers(1, 4))
+  cfg = _config(tmp_path, "seeds", first_seed=first)
+  cfg = curriculum.CurriculumConfig(**{**cfg.__dict__, "seeds": count})
+  sweep = curriculum._sweep_config(TASKS[0], cfg, mjx_envs, ppo)  # pylint: disable=protected-access
+  assert ppo.sweep.build_grid(sweep).seeds == list(range(first, first + count))
