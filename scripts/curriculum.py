@@ -108,7 +108,7 @@ def _row(task, cfg, result, wall, trainer_steps, device):
       "task_options": cfg.task_options,
       "network": cfg.ppo.network,
       "init_policy": result_init_policy(task, cfg),
-      "seeds": list(range(cfg.first_seed, cfg.first_seed + cfg.seeds)),
+      "seeds": list(dict.fromkeys(int(entry["seed"]) for entry in result.summary)),  # the seeds that ran
       "runs": runs,
       "env_steps_total": trainer_steps * runs,
       "wall_clock_s": wall,

@@ -133,19 +133,24 @@ def summarize(trace, scales, reward_scale: float, gamma: float, clip_share=None)
   return record
 
 
-def saved_policy_action(saved, observation_size: int, stochastic: bool):
+def saved_policy_action(saved, observation_size: int, action_size: int, stochastic: bool):
   """jit(obs [N, D], key) -> [N, A] env actions of a saved policy on a task whose observation has D
   entries. A policy of an easier task whose observation is a prefix of this one's (`ppo.transfer`)
-  acts on the first entries: what the same policy widened by `--init-from` does before training."""
+  acts on the first entries: what the same policy widened by `--init-from` does before training; one
+  that could not be widened so (another action size, network or a longer observation) is refused."""
   import jax  # pylint: disable=import-outside-toplevel
 
-  from ppo import normalization  # pylint: disable=import-outside-toplevel
+  from ppo import normalization, transfer  # pylint: disable=import-outside-toplevel
   from ppo.networks import env_action, sample_action  # pylint: disable=import-outside-toplevel
 
   size = int(saved.meta["observation_size"])
-  if size > observation_size:
-    raise ValueError(f"--policy: its observation ({size}) is longer than the task's ({observation_size}); "
-                     "it must be the task's own or a prefix of it (ppo.transfer)")
+  if size != observation_size:
+    try:
+      transfer.check_compatible(saved, observation_size, action_size, saved.config)
+    except ValueError as error:
+      reason = str(error).removeprefix("init_policy: ")
+      raise ValueError(f"--policy: {reason} (a policy of another task acts only where ppo.transfer "
+                       "could widen it)") from None
 
   @jax.jit
   def policy_action(obs, key):
@@ -207,7 +212,7 @@ def main(cfg: DiagnoseConfig) -> dict:
   elif cfg.policy == "zero":
     act = lambda state, t: np.zeros((cfg.episodes, env.action_size))
   else:
-    policy_action = saved_policy_action(saved, env.observation_size, cfg.stochastic)
+    policy_action = saved_policy_action(saved, env.observation_size, env.action_size, cfg.stochastic)
     act = lambda state, t: np.asarray(policy_action(state.obs, jax.random.fold_in(action_key, t)))
     if saved.normalize_observations:
       size = int(saved.meta["observation_size"])
@@ -216,6 +221,7 @@ def main(cfg: DiagnoseConfig) -> dict:
 
   trace = rollout(env, act, state, env.episode_length, step)
   record = {"task": task, "task_options": options, "policy": cfg.policy, "stochastic": cfg.stochastic,
+            **({"policy_observation_size": int(saved.meta["observation_size"])} if saved else {}),
             **summarize(trace, env.config.reward_scales, cfg.hparams.reward_scale, cfg.hparams.gamma, clip_share)}
   brief = {k: v for k, v in record.items() if k != "observations"}
   brief["observations"] = {k: v for k, v in record["observations"].items() if k not in ("mean", "std")}

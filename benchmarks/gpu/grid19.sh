@@ -8,14 +8,19 @@
 source benchmarks/gpu/setup.sh
 export WARP_CACHE_PATH=/tmp/warpcache
 SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
-INIT="{\"extraction_distractors_a\": \"$SRC\"}"
+TASKS=${TASKS:-extraction_distractors_a extraction_distractors_b}
+case " $TASKS " in  # --init-from may name only tasks of --tasks
+  *" extraction_distractors_a "*) INIT="{\"extraction_distractors_a\": \"$SRC\"}" ;;
+  *) INIT="{}" ;;
+esac
 grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
     --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --updates-per-chunk 2 \
-    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out /tmp/runs \
+    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out /tmp/runs/$1 \
     --results $R/results 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
   return ${PIPESTATUS[0]}
 }
 python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
-ls $R/results 2>/dev/null | grep -q json || { echo "no warp row: MJX-JAX"; grid mjx $(( ${LIMIT:-570} - SECONDS )); }
+left=$(( ${LIMIT:-570} - SECONDS ))
+ls $R/results 2>/dev/null | grep -q json || { [ $left -gt 120 ] && { echo "no warp row: MJX-JAX"; grid mjx $left; }; }
 pack

@@ -36,6 +36,7 @@ def test_pipelined_curriculum_equals_sequential(tmp_path):
   for pipelined, sequential in zip(rows["pipelined"], rows["sequential"]):
     assert pipelined["configs"] == sequential["configs"]
     assert pipelined["env_steps_per_run"] == sequential["env_steps_per_run"] == 480
+  assert [r["seeds"] for r in rows["pipelined"]] == [[0], [0]]
   assert [r["compile_overlapped"] for r in rows["pipelined"]] == [False, True]
   assert [r["compile_overlapped"] for r in rows["sequential"]] == [False, False]
 
