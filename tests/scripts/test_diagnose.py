@@ -18,12 +18,10 @@ from ppo.networks import env_action, sample_action
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _diagnose():
-  spec = importlib.util.spec_from_file_location("diagnose_cli", ROOT / "scripts/diagnose.py")
-  module = importlib.util.module_from_spec(spec)
-  sys.modules[spec.name] = module
-  spec.loader.exec_module(module)
-  return module
+SPEC = importlib.util.spec_from_file_location("diagnose_cli", ROOT / "scripts" / "diagnose.py")
+diagnose = importlib.util.module_from_spec(SPEC)
+sys.modules[SPEC.name] = diagnose  # dataclasses look their module up
+SPEC.loader.exec_module(diagnose)
 
 
 def _policy(observation_size, rng, action_size=3):
@@ -53,15 +51,15 @@ def test_a_shorter_policy_acts_as_its_widened_self(rng):
   reference = _widened(source, fresh)
   obs = jnp.asarray(rng.normal(size=(13, 9)) * 3, jnp.float32)
   key = jax.random.PRNGKey(int(rng.integers(2**31)))
-  act = _diagnose().saved_policy_action(source, 9, 3, stochastic=False)
+  act = diagnose.saved_policy_action(source, 9, 3, stochastic=False)
   expected = reference.act(obs)
   assert np.mean(np.abs(expected) < 0.999) > 0.3  # the comparison is not only of clipped bounds
   np.testing.assert_allclose(act(obs, key), expected, rtol=1e-5, atol=1e-6)
-  sampled = _diagnose().saved_policy_action(source, 9, 3, stochastic=True)
+  sampled = diagnose.saved_policy_action(source, 9, 3, stochastic=True)
   mean, log_std = reference.networks.policy(reference.params, normalization.normalize(reference.obs_stats, obs))
   np.testing.assert_allclose(sampled(obs, key), env_action(sample_action(key, mean, log_std)[0]),
                              rtol=1e-5, atol=1e-6)
-  same = _diagnose().saved_policy_action(source, 5, 3, stochastic=False)
+  same = diagnose.saved_policy_action(source, 5, 3, stochastic=False)
   np.testing.assert_allclose(same(obs[:, :5], key), source.act(obs[:, :5]), rtol=1e-6)
 
 
@@ -72,4 +70,4 @@ def test_a_shorter_policy_acts_as_its_widened_self(rng):
 def test_a_policy_that_transfer_could_not_widen_is_refused(rng, sizes, match):
   saved_size, task_size, task_actions = sizes
   with pytest.raises(ValueError, match=match):
-    _diagnose().saved_policy_action(_policy(saved_size, rng), task_size, task_actions, stochastic=False)
+    diagnose.saved_policy_action(_policy(saved_size, rng), task_size, task_actions, stochastic=False)
