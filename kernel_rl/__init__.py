@@ -21,6 +21,7 @@ from kernel_rl._src.kernel import box_kernel, candidate_kernel
 from kernel_rl._src.neighbours import Neighbours, neighbour_lists
 from kernel_rl._src.policy_iteration import PolicyIterationResult, policy_iteration, policy_model
 from kernel_rl._src.regression import discounted_returns, nadaraya_watson
+from kernel_rl._src.sparse import KernelSums, kernel_sums
 
 __all__ = [
     "BandwidthSearch",
@@ -28,6 +29,7 @@ __all__ = [
     "Decision",
     "GRASP",
     "KernelRLAgent",
+    "KernelSums",
     "LEARNERS",
     "Neighbours",
     "PUSH",
@@ -41,6 +43,7 @@ __all__ = [
     "decide",
     "discounted_returns",
     "episode_ids",
+    "kernel_sums",
     "loso_bandwidth_search",
     "loso_bellman_error",
     "make_dataset",

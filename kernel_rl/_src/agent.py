@@ -15,16 +15,22 @@ from kernel_rl._src import bandwidth as bw
 from kernel_rl._src import checks
 from kernel_rl._src import dataset as ds
 from kernel_rl._src import neighbours as nbr
+from kernel_rl._src import sparse
 from kernel_rl._src.bandwidth import RULES, TARGETS, BandwidthSearch, default_target
 from kernel_rl._src.dataset import Dataset
-from kernel_rl._src.decision import LEARNERS, Decision, decide_impl, decide_on_lists_impl
+from kernel_rl._src.decision import (LEARNERS, Decision, decide_impl, decide_on_lists_impl,
+                                     decide_on_sums_impl)
 
 _FORMAT = "kernel_rl.agent/1"
 _CONFIG_KEYS = ("feature_dim", "num_candidates", "learner", "gamma", "alpha", "seed",
                 "initial_capacity", "num_folds", "num_halvings", "grid_size", "max_iterations",
                 "solve_method", "retune_every", "cv_target", "engine", "max_neighbours",
-                "retune_growth", "search_window", "cv_rule")
-ENGINES = ("lists", "dense")
+                "retune_growth", "search_window", "cv_rule", "max_column", "projection_dim")
+ENGINES = ("lists", "dense", "sparse")
+# Columns flushed per round of the sparse engine's lazy value iteration.
+_FLUSH_BATCH = 64
+# Bound on ||V - V*|| of its lazy value iteration (the lists engine stops its sweeps at the same).
+_SPARSE_TOL = 1e-6
 _FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")
 
 
@@ -44,6 +50,11 @@ def _capacity_for(rows: int, initial: int) -> int:
 _build = jax.jit(nbr.build_impl, static_argnames=("width",))
 
 
+def _rebuild_program(data, eps, values, gamma, *, dim, width):
+  """The sparse engine's sums of states 0 .. t-1 from scratch under eps (`sparse.rebuild_impl`)."""
+  return sparse.rebuild_impl(data, eps, values, gamma, dim=dim, width=width)
+
+
 def _record_state(data: Dataset, features, types, mask) -> Dataset:
   row = data.t
   return data._replace(features=data.features.at[row].set(features),
@@ -59,6 +70,10 @@ def _choose_program(data, lists, features, types, mask, eps, key, gamma, alpha, 
     lists = nbr.add_state_impl(lists, data, data.t)
     decision = decide_on_lists_impl(data, lists, eps, key, gamma, alpha, values, learner=learner,
                                     tol=1e-6, max_sweeps=1000)
+  elif engine == "sparse":
+    lists, decision = decide_on_sums_impl(data, lists, key, gamma, alpha, learner=learner,
+                                          tol=_SPARSE_TOL, batch=_FLUSH_BATCH,
+                                          max_flushes=1000 * data.capacity)
   else:
     decision = decide_impl(data, eps, key, gamma, alpha, learner=learner,
                            max_iterations=max_iterations, solve_method=solve_method)
@@ -103,6 +118,8 @@ def _observe_program(data, lists, executed, reward, terminal, *, engine):
                        sequence=data.sequence.at[row].set(sequence), t=row + 1)
   if engine == "lists":
     lists = nbr.add_transition_impl(lists, data, row)
+  elif engine == "sparse":
+    lists = sparse.add_transition_impl(lists, data, row)
   return data, lists
 
 
@@ -140,10 +157,16 @@ class KernelRLAgent:
     cv_rule: how the bandwidth search picks among its candidates: "min" (the paper) or "one_se"
       (the largest within one standard error of the least), see `loso_bandwidth_search`.
     engine: "lists" (sorted neighbour lists kept up to date one state and one transition at a
-      time, value iteration warm-started from the previous decision; `neighbour_lists`) or
-      "dense" (the kernel and policy iteration recomputed at every decision, `decide`).
+      time, value iteration warm-started from the previous decision; `neighbour_lists`),
+      "sparse" (per slot its kernel count and sum under the current eps, reverse lists, lazy
+      value iteration that flushes only the backed-up values that changed; `kernel_sums`;
+      rebuilt when a re-tuning changes eps) or "dense" (the kernel and policy iteration
+      recomputed at every decision, `decide`).
     max_neighbours: M, the length of each neighbour list ("lists"; at most the capacity). A
       decision whose lists are full within eps is not exact: `last_decision.saturated` > 0.
+    max_column: W, the slots each reverse list ("sparse") holds, and the prefilter's buffer; a
+      decision after one overflowed is not exact: `last_decision.saturated` > 0.
+    projection_dim: D, dimensions of the sparse engine's lower-bound prefilter (at most F).
     eps: initial (eps_grasp, eps_push), used until the first re-tuning.
     path: where to save after every step (None: not saved).
   """
@@ -154,13 +177,16 @@ class KernelRLAgent:
                max_iterations: int = 32, solve_method: str = "lu", retune_every: int = 1,
                cv_target: str | None = None, engine: str = "lists", max_neighbours: int = 512,
                retune_growth: float = 0.0, search_window: int = 512, cv_rule: str = "min",
-               eps=(0.0, 0.0), path: str | os.PathLike | None = None):
+               max_column: int = 8192, projection_dim: int = 32, eps=(0.0, 0.0),
+               path: str | os.PathLike | None = None):
     checks.check_positive_int("feature_dim", feature_dim)
     checks.check_positive_int("num_candidates", num_candidates)
     checks.check_positive_int("initial_capacity", initial_capacity, minimum=2)
     checks.check_positive_int("retune_every", retune_every, minimum=0)
     checks.check_positive_int("max_neighbours", max_neighbours)
     checks.check_positive_int("search_window", search_window, minimum=2)
+    checks.check_positive_int("max_column", max_column)
+    checks.check_positive_int("projection_dim", projection_dim)
     if not retune_growth >= 0:
       raise ValueError(f"retune_growth must be >= 0, got {retune_growth}.")
     checks.check_choice("learner", learner, LEARNERS)
@@ -181,7 +207,8 @@ class KernelRLAgent:
                        max_iterations=int(max_iterations), solve_method=solve_method,
                        retune_every=int(retune_every), cv_target=cv_target, engine=engine,
                        max_neighbours=int(max_neighbours), retune_growth=float(retune_growth),
-                       search_window=int(search_window), cv_rule=cv_rule)
+                       search_window=int(search_window), cv_rule=cv_rule,
+                       max_column=int(max_column), projection_dim=int(projection_dim))
     self.path = None if path is None else os.fspath(path)
     self.eps = np.asarray(eps, np.float32)
     self.last_decision: Decision | None = None
@@ -190,6 +217,7 @@ class KernelRLAgent:
     self._programs = None
     self.last_retune = 0  # t of the last re-tuning
     self._search_values = None  # the last search's values, its successor's warm start
+    self._stale = False  # the sparse engine's sums need a rebuild (new eps or capacity)
     self._allocate(int(initial_capacity))
 
   # -- buffers ------------------------------------------------------------------------------------
@@ -208,15 +236,26 @@ class KernelRLAgent:
         buffer[:t] = history[name][:t]
       arrays[name] = jnp.asarray(buffer)
     self._data = Dataset(*(arrays[name] for name in _FIELDS), jnp.asarray(t, jnp.int32))
-    # the dense engine never reads the lists: one entry each keeps them out of the way
-    width = min(capacity, self.config["max_neighbours"]) if self.config["engine"] == "lists" else 1
-    self._lists = (_build(self._data, width) if t and self.config["engine"] == "lists"
-                   else nbr.empty(capacity, k, width))
+    engine = self.config["engine"]
+    if engine == "sparse":  # rebuilt from the history before the next decision
+      self._lists = sparse.empty(capacity, k, f, *self._sparse_shape(capacity), self.eps)
+      self._stale = t > 0
+    else:
+      # the dense engine never reads the lists: one entry each keeps them out of the way
+      width = min(capacity, self.config["max_neighbours"]) if engine == "lists" else 1
+      self._lists = (_build(self._data, width) if t and engine == "lists"
+                     else nbr.empty(capacity, k, width))
     v = np.zeros((capacity,), np.float32)
     if values is not None:
       v[: len(values)] = values[:capacity]
     self._values = jnp.asarray(v)
     self._programs = None
+
+  def _sparse_shape(self, capacity: int) -> tuple[int, int]:
+    """(D, W) of the sparse engine at this capacity."""
+    c = self.config
+    return (min(c["projection_dim"], c["feature_dim"]),
+            min(capacity * c["num_candidates"], c["max_column"]))
 
   @property
   def t(self) -> int:
@@ -258,6 +297,12 @@ class KernelRLAgent:
     return self._lists
 
   @property
+  def kernel_sums(self) -> sparse.KernelSums:
+    """The kernel counts, sums and reverse lists of the "sparse" engine (rows 0 .. t-1 after
+    `observe`, 0 .. t after `choose`), equal to `kernel_sums(dataset, eps)`'s."""
+    return self._lists
+
+  @property
   def num_sequences(self) -> int:
     """Episodes started so far; the id of the running one."""
     return int(np.sum(np.asarray(self._data.terminal)[: self.t]))
@@ -282,6 +327,7 @@ class KernelRLAgent:
         target=c["cv_target"], rule=c["cv_rule"], num_folds=c["num_folds"],
         num_halvings=c["num_halvings"], grid_size=c["grid_size"]))
     data, lists = jax.eval_shape(lambda: self._data), jax.eval_shape(lambda: self._lists)
+    values = jax.eval_shape(lambda: self._values)
     if self._search_values is None or self._search_values.shape[1] != self._search_capacity:
       self._search_values = jnp.zeros(self._search_values_shape(), jnp.float32)
     self._programs = dict(
@@ -290,6 +336,11 @@ class KernelRLAgent:
                             jax.eval_shape(lambda: self._values)).compile(),
         observe=observe.lower(data, lists, spec((), jnp.int32), f32, spec((), bool)).compile(),
         search=search.lower(data, f32, jax.eval_shape(lambda: self._search_values)).compile())
+    if c["engine"] == "sparse":
+      dim, width = self._sparse_shape(self.capacity)
+      rebuild = jax.jit(functools.partial(_rebuild_program, dim=dim, width=width))
+      self._programs["rebuild"] = rebuild.lower(data, spec((2,), jnp.float32), values,
+                                                f32).compile()
 
   # -- the loop -----------------------------------------------------------------------------------
 
@@ -333,11 +384,13 @@ class KernelRLAgent:
     if key is None:
       key = jax.random.fold_in(jax.random.key(self.config["seed"]), row)
     c = self.config
+    if self._stale:
+      self.rebuild()
     self._data, self._lists, decision = self._programs["choose"](
         self._data, self._lists, padded_features, padded_types, padded_mask,
         np.asarray(self.eps, np.float32), key, np.float32(c["gamma"]), np.float32(c["alpha"]),
         self._values)
-    if c["engine"] == "lists":
+    if c["engine"] in ("lists", "sparse"):
       self._values = decision.values
     action = int(decision.action)
     self._action = action
@@ -366,10 +419,26 @@ class KernelRLAgent:
       self._compile()
     search, self._search_values = self._programs["search"](
         self._data, np.float32(self.config["gamma"]), self._search_values)
-    self.eps = np.asarray(search.eps, np.float32)
+    eps = np.asarray(search.eps, np.float32)
+    if self.config["engine"] == "sparse" and not np.array_equal(eps, self.eps):
+      self._stale = True  # the sums hold the old bandwidths: rebuilt before the next decision
+    self.eps = eps
     self.last_search = search
     self.last_retune = self.t
     return search
+
+  def rebuild(self) -> None:
+    """Rebuilds the "sparse" engine's sums from the recorded transitions under the current eps
+    (done before the next decision whenever a re-tuning changed eps or the capacity grew)."""
+    if self.config["engine"] != "sparse":
+      return
+    if self._pending:
+      raise RuntimeError("rebuild() between choose() and observe(): the sums hold s_t.")
+    if self._programs is None:
+      self._compile()
+    self._lists = self._programs["rebuild"](self._data, np.asarray(self.eps, np.float32),
+                                            self._values, np.float32(self.config["gamma"]))
+    self._stale = False
 
   # -- persistence --------------------------------------------------------------------------------
 
@@ -400,7 +469,8 @@ class KernelRLAgent:
       # files written before these settings existed searched with the paper's "empirical" target
       # and decided on the dense kernel
       config = dict(dict(cv_target="empirical", engine="dense", max_neighbours=512,
-                         retune_growth=0.0, search_window=1 << 30, cv_rule="min"),
+                         retune_growth=0.0, search_window=1 << 30, cv_rule="min",
+                         max_column=8192, projection_dim=32),
                     **meta["config"])
       agent = cls(**{key: config[key] for key in _CONFIG_KEYS},
                   eps=data["eps"], path=path if keep_saving else None)

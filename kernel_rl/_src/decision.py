@@ -19,6 +19,7 @@ import numpy as np
 from kernel_rl._src import bellman, checks
 from kernel_rl._src import dataset as ds
 from kernel_rl._src import neighbours as nbr
+from kernel_rl._src import sparse
 from kernel_rl._src.exploration import ucb_choose_impl, ucb_scores_impl
 from kernel_rl._src.kernel import candidate_kernel_impl, distance_batch_size, state_kernel
 from kernel_rl._src.policy_iteration import policy_iteration_impl
@@ -37,12 +38,13 @@ class Decision(NamedTuple):
     counts: [K] sum_i K((s_i, a_i), (s_t, a)) over the t recorded transitions.
     values: [N] "model": V_pi*(s_i); "value_regression": the empirical returns it regresses.
     policy: [N] "model": pi*(s_i); "value_regression": the executed actions.
-    iterations: [] policy evaluations (value-iteration sweeps on neighbour lists; 0 for
-      "value_regression").
+    iterations: [] policy evaluations (value-iteration sweeps on neighbour lists, columns flushed
+      on kernel sums; 0 for "value_regression").
     converged: [] bool, policy iteration reached a stable policy, or value iteration its tolerance
       (True for "value_regression").
     saturated: [] int, candidate slots whose neighbour list is full within eps (their kernel sums
-      may miss neighbours, the decision is then not exact); 0 for the dense kernel.
+      may miss neighbours, the decision is then not exact); on kernel sums, the neighbour pairs
+      dropped by a full column or prefilter buffer since the rebuild; 0 for the dense kernel.
   """
 
   action: jax.Array
@@ -158,6 +160,37 @@ def decide_on_lists_impl(data: ds.Dataset, lists: nbr.Neighbours, eps, key, gamm
     values, iterations, converged = returns, jnp.zeros((), jnp.int32), jnp.ones((), bool)
   return _choose(data, key, alpha, q, counts[t], values, policy.astype(jnp.int32), iterations,
                  converged, jnp.sum(saturated, dtype=jnp.int32))
+
+
+def decide_on_sums_impl(data: ds.Dataset, sums: sparse.KernelSums, key, gamma, alpha, *, learner,
+                        tol, batch, max_flushes):
+  """Jit-friendly decision on kernel sums whose rows 0 .. t-1 are up to date (engine "sparse"):
+  adds state t (row t, recorded) to them, then "model": lazy value iteration to `tol`
+  (`sparse.propagate_impl`; iterations = flushed columns); "value_regression": eq. 1 on the
+  completed returns over s_t's neighbours. Returns the updated sums and the decision."""
+  t = data.t
+  sums, (slot, j, hit) = sparse.add_state_impl(sums, data, t)
+  k = data.types.shape[1]
+  counts = sums.count[t].astype(jnp.float32)
+  if learner == "model":
+    sums, flushed, converged = sparse.propagate_impl(sums, data, gamma, tol=tol, batch=batch,
+                                                     max_flushes=max_flushes)
+    q_all = sparse.q_values(sums)
+    states = ds.state_mask(data)
+    valid = data.candidate_mask & states[:, None]
+    policy = jnp.where(states, jnp.argmax(jnp.where(valid, q_all, -jnp.inf), axis=-1), 0)
+    q, values, iterations = q_all[t], sums.values, flushed
+  else:
+    returns, complete = discounted_returns(data.rewards, data.terminal, t, gamma)
+    regress = hit & complete[j]
+    slot = jnp.where(regress, slot, k)
+    total = jnp.zeros((k,), jnp.float32).at[slot].add(returns[j], mode="drop")
+    q = safe_ratio(total, jnp.zeros((k,), jnp.float32).at[slot].add(1.0, mode="drop"))
+    policy = jnp.where(ds.transition_mask(data), data.executed, 0)
+    values, iterations, converged = returns, jnp.zeros((), jnp.int32), jnp.ones((), bool)
+  decision = _choose(data, key, alpha, q, counts, values, policy.astype(jnp.int32), iterations,
+                     converged, sums.overflow)
+  return sums, decision
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "max_iterations", "solve_method"))
