@@ -28,7 +28,7 @@ _CONFIG_KEYS = ("feature_dim", "num_candidates", "learner", "gamma", "alpha", "s
                 "retune_growth", "search_window", "cv_rule", "max_column", "projection_dim")
 ENGINES = ("lists", "dense", "sparse")
 # Columns flushed per round of the sparse engine's lazy value iteration.
-_FLUSH_BATCH = 64
+_FLUSH_BATCH = 512
 # Bound on ||V - V*|| of its lazy value iteration (the lists engine stops its sweeps at the same).
 _SPARSE_TOL = 1e-6
 _FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")

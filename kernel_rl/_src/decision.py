@@ -175,11 +175,11 @@ def decide_on_sums_impl(data: ds.Dataset, sums: sparse.KernelSums, key, gamma, a
   if learner == "model":
     sums, flushed, converged = sparse.propagate_impl(sums, data, gamma, tol=tol, batch=batch,
                                                      max_flushes=max_flushes)
-    q_all = sparse.q_values(sums)
     states = ds.state_mask(data)
-    valid = data.candidate_mask & states[:, None]
-    policy = jnp.where(states, jnp.argmax(jnp.where(valid, q_all, -jnp.inf), axis=-1), 0)
-    q, values, iterations = q_all[t], sums.values, flushed
+    valid = data.candidate_mask & states[:, None] & sums.active
+    policy = jnp.where(states, jnp.argmax(jnp.where(valid, sparse.q_values(sums), -jnp.inf),
+                                          axis=-1), 0)
+    q, values, iterations = sparse.state_q(sums, data, (slot, j, hit), gamma), sums.values, flushed
   else:
     returns, complete = discounted_returns(data.rewards, data.terminal, t, gamma)
     regress = hit & complete[j]

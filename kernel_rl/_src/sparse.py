@@ -24,9 +24,19 @@ only the pairs whose projected distance is within eps (plus the float32 rounding
 get the exact distance, a float32 sum of squared differences as in `neighbours` (duplicates are at
 exactly 0 and match at eps = 0).
 
+Dominated slots are not kept up to date. Q(c) is a mean of backups, so it is at most
+U_type = max(0, max of b_j over the executed actions j of c's type); a slot whose U_type is below
+the best Q of its state by a margin cannot be V's argmax, and stays *passive*: out of the
+columns, its C and S stale. When the bound no longer holds (U rose, or the state's best fell) the
+slot is activated: its neighbours are found again (as in add_state), C and S recomputed, and it
+joins their columns. In the paper's data most pushes are dominated (a push is worth gamma V of
+its successor, a grasp up to 1), so the pushes' columns, the only ones whose b_j depends on V,
+hold few active slots and a flush is cheap. A flush scatters only the columns' real entries
+(compacted into one buffer), not their padding.
+
 Bound of the propagation: when it stops, every b_j summed into S is within theta of b_j(V), so
-Q = T(V) up to theta slot by slot, ||V - T V|| <= theta and, T being a gamma-contraction in the max
-norm, ||V - V*|| <= theta / (1 - gamma) and ||Q - Q*|| <= theta / (1 - gamma). theta = tol (1 - gamma)
+Q = T(V) up to theta on every active slot, every passive one is below its state's best by the
+margin, so ||V - T V|| <= theta and, T being a gamma-contraction in the max norm, ||V - V*|| <= theta / (1 - gamma) and ||Q - Q*|| <= theta / (1 - gamma). theta = tol (1 - gamma)
 makes both <= tol. S is a float32 pair (total + total_lo, renormalised by an exact two-sum after
 every flush), so the many small flushes do not round away.
 """
@@ -47,6 +57,11 @@ from kernel_rl._src.kernel import bandwidth_of
 # The prefilter's allowance for rounding (see `_prefilter_bound`).
 _RELATIVE = 2.0**-12
 _UNIT = 2.0**-24
+# A slot is passive at its state's add_state or rebuild only if U_type is this far below its
+# state's best Q (hysteresis: U moves a little every step), and activated once U_type comes within
+# _MARGIN of it (any margin >= 0 is sound; a small positive one absorbs float32 rounding).
+_HYSTERESIS = 0.05
+_MARGIN = 1e-4
 
 
 class KernelSums(NamedTuple):
@@ -67,6 +82,8 @@ class KernelSums(NamedTuple):
     column_len: [N] int32 entries of each column (beyond W they were dropped: see overflow).
     applied: [N] float32 the b_j that S holds for column j.
     values: [N] float32 V of the last propagation.
+    active: [N, K] bool slots kept up to date (in the columns); the others are dominated
+      (module docstring) and their count and total are stale.
     overflow: [] int32 pairs dropped since the rebuild (a full column or prefilter buffer); a
       decision with overflow > 0 may miss neighbours (not exact).
   """
@@ -83,6 +100,7 @@ class KernelSums(NamedTuple):
   column_len: jax.Array
   applied: jax.Array
   values: jax.Array
+  active: jax.Array
   overflow: jax.Array
 
   @property
@@ -98,7 +116,7 @@ def empty(capacity: int, num_candidates: int, feature_dim: int, dim: int, width:
   return KernelSums(eps, zeros((feature_dim,)), jnp.eye(dim, feature_dim, dtype=jnp.float32),
                     zeros((n, k, dim)), zeros((n, k)), zeros((n, k), jnp.int32), zeros((n, k)),
                     zeros((n, k)), jnp.full((n, width), n * k, jnp.int32), zeros((n,), jnp.int32),
-                    zeros((n,)), zeros((n,)), zeros((), jnp.int32))
+                    zeros((n,)), zeros((n,)), zeros((n, k), bool), zeros((), jnp.int32))
 
 
 def principal_basis(data: ds.Dataset, dim: int):
@@ -137,9 +155,10 @@ def _executed_slots(data: ds.Dataset):
   return jnp.arange(n) * k + data.executed
 
 
-def _state_pairs(sums: KernelSums, data: ds.Dataset, rows, num_states, num_transitions, cap: int):
+def _state_pairs(sums: KernelSums, data: ds.Dataset, rows, num_states, num_transitions, cap: int,
+                 select=None):
   """The kernel between the slots of states `rows` [B] (those < num_states) and the executed actions
-  j < num_transitions, as compacted pairs.
+  j < num_transitions, as compacted pairs; only the slots `select` [B, K] if given.
 
   Returns (slot [P] int in 0 .. B K - 1, j [P], hit [P] bool, overflow []): the first P = cap pairs
   that pass the prefilter, which of them are within eps, and how many passing pairs did not fit."""
@@ -154,7 +173,8 @@ def _state_pairs(sums: KernelSums, data: ds.Dataset, rows, num_states, num_trans
   q_proj = sums.proj[rows_c].reshape(b * k, dim)
   q_norm = sums.norm[rows_c].reshape(-1)
   q_types = data.types[rows_c].reshape(-1)
-  q_mask = (data.candidate_mask[rows_c] & (rows < num_states)[:, None]).reshape(-1)
+  q_mask = data.candidate_mask[rows_c] & (rows < num_states)[:, None]
+  q_mask = (q_mask if select is None else q_mask & select).reshape(-1)
   q_eps = bandwidth_of(q_types, sums.eps)
   # Gram form of the projected distances: one [B K, D] x [D, N] product
   pd = (jnp.sum(q_proj * q_proj, -1)[:, None] + jnp.sum(exec_proj * exec_proj, -1)[None, :]
@@ -179,39 +199,75 @@ def _dense(slot, j, hit, b: int, n: int):
   return jnp.zeros((b, n), bool).at[jnp.where(hit, slot, b), j].set(True, mode="drop")
 
 
-def _add_pairs(sums: KernelSums, rows, dense, slot, j, hit, overflow) -> KernelSums:
-  """Writes the counts and sums of the slots of states `rows` [B] from their kernel `dense`
-  [B K, N] and appends the slots to their neighbours' columns (its pairs: slot, j, hit)."""
+def _upper(data: ds.Dataset, b):
+  """[2] U_type = max(0, max of b_j over the recorded executed actions j of the type): no Q of a
+  slot of that type (a mean of its neighbours' b_j, or 0) exceeds it."""
+  exec_types = ds.executed_actions(data)[1]
+  recorded = ds.transition_mask(data)
+  of = lambda kind: jnp.max(jnp.where(recorded & (exec_types == kind), b, 0.0), initial=0.0)
+  return jnp.stack([of(0), of(1)])
+
+
+def _write(sums: KernelSums, data: ds.Dataset, rows, dense, slot, j, hit, overflow, write,
+           activate) -> KernelSums:
+  """For the slots `write` [B, K] of states `rows` [B]: C and S from their kernel `dense`
+  [B K, N] (its pairs: slot, j, hit), active = `activate` (None: unless dominated by the margin
+  _HYSTERESIS), and the active ones appended to their neighbours' columns."""
   n, k = sums.count.shape
   b = rows.shape[0]
   width = sums.width
+  rows_c = jnp.minimum(rows, n - 1)
+  count = jnp.sum(dense, axis=-1, dtype=jnp.int32).reshape(b, k)
+  total = (dense.astype(jnp.float32) @ sums.applied).reshape(b, k)
+  if activate is None:
+    q = jnp.where(count > 0, total / jnp.maximum(count, 1).astype(jnp.float32), 0.0)
+    best = jnp.max(jnp.where(write, q, -jnp.inf), axis=-1, keepdims=True)
+    bound = _upper(data, sums.applied)[data.types[rows_c]]
+    active = write & ~(bound + _HYSTERESIS < best)
+  else:
+    active = write & activate
+  dense = dense & active.reshape(-1)[:, None]
+  appended = hit & active.reshape(-1)[slot]
   # column position of each pair: after the column's entries, in slot order among the new ones
   rank = jnp.cumsum(dense, axis=0, dtype=jnp.int32) - 1
   position = sums.column_len[j] + rank[slot, j]
-  fits = hit & (position < width)
-  first = rows[0] * k
-  column = sums.column.at[jnp.where(fits, j, n), position].set(first + slot, mode="drop")
-  count = jnp.sum(dense, axis=-1, dtype=jnp.int32).reshape(b, k)
-  total = (dense.astype(jnp.float32) @ sums.applied).reshape(b, k)
+  fits = appended & (position < width)
+  column = sums.column.at[jnp.where(fits, j, n), position].set(rows[0] * k + slot, mode="drop")
+  keep = lambda new, old: jnp.where(write, new, old[rows_c])
   return sums._replace(
-      count=sums.count.at[rows].set(count, mode="drop"),
-      total=sums.total.at[rows].set(total, mode="drop"),
-      total_lo=sums.total_lo.at[rows].set(0.0, mode="drop"),
+      count=sums.count.at[rows].set(keep(count, sums.count), mode="drop"),
+      total=sums.total.at[rows].set(keep(total, sums.total), mode="drop"),
+      total_lo=sums.total_lo.at[rows].set(keep(0.0, sums.total_lo), mode="drop"),
+      active=sums.active.at[rows].set(keep(active, sums.active), mode="drop"),
       column=column,
       column_len=sums.column_len + jnp.sum(dense, axis=0, dtype=jnp.int32),
-      overflow=sums.overflow + overflow + jnp.sum(hit & ~fits, dtype=jnp.int32))
+      overflow=sums.overflow + overflow + jnp.sum(appended & ~fits, dtype=jnp.int32))
 
 
 def add_state_impl(sums: KernelSums, data: ds.Dataset, i):
   """Projects the candidates of state i (row i, recorded), finds their neighbours among the
-  executed actions j < i, writes their C, S and appends them to the columns. Also returns the new
-  state's kernel as pairs (slot [P], j [P], hit [P]) for the value-regression learner."""
+  executed actions j < i, writes their C, S, and appends the undominated ones to the columns.
+  Also returns the new state's kernel as pairs (slot [P], j [P], hit [P])."""
+  n, k = data.types.shape
   proj, norm = _project(sums.center, sums.basis, data.features[i])
   sums = sums._replace(proj=sums.proj.at[i].set(proj), norm=sums.norm.at[i].set(norm))
   rows = jnp.reshape(i, (1,))
   slot, j, hit, overflow = _state_pairs(sums, data, rows, i + 1, i, _state_cap(sums, data))
-  dense = _dense(slot, j, hit, data.types.shape[1], data.types.shape[0])
-  return _add_pairs(sums, rows, dense, slot, j, hit, overflow), (slot, j, hit)
+  dense = _dense(slot, j, hit, k, n)
+  write = data.candidate_mask[rows]
+  return _write(sums, data, rows, dense, slot, j, hit, overflow, write, None), (slot, j, hit)
+
+
+def _activate(sums: KernelSums, data: ds.Dataset, i, select) -> KernelSums:
+  """Activates the passive slots `select` [K] of state i: their neighbours among j < t found
+  again, C and S recomputed from `applied`, appended to the columns."""
+  n, k = data.types.shape
+  rows = jnp.reshape(i, (1,))
+  select = select[None, :]
+  slot, j, hit, overflow = _state_pairs(sums, data, rows, data.t + 1, data.t,
+                                        _state_cap(sums, data), select)
+  dense = _dense(slot, j, hit, k, n)
+  return _write(sums, data, rows, dense, slot, j, hit, overflow, select, True)
 
 
 def _state_cap(sums: KernelSums, data: ds.Dataset) -> int:
@@ -237,7 +293,9 @@ def add_transition_impl(sums: KernelSums, data: ds.Dataset, j) -> KernelSums:
   survivor = jnp.nonzero(passed, size=width, fill_value=n * k)[0]
   features = data.features.reshape(n * k, f)
   sq = jnp.sum(jnp.square(features[jnp.minimum(survivor, n * k - 1)] - features[e]), axis=-1)
-  hit = (survivor < n * k) & (sq <= eps * eps)
+  # passive slots stay out (their C and S are recomputed when they are activated)
+  hit = ((survivor < n * k) & (sq <= eps * eps)
+         & sums.active.reshape(-1)[jnp.minimum(survivor, n * k - 1)])
   position = jnp.cumsum(hit, dtype=jnp.int32) - 1
   column = jnp.full((width,), n * k, jnp.int32).at[jnp.where(hit, position, width)].set(
       survivor, mode="drop")
@@ -312,7 +370,8 @@ def rebuild_impl(data: ds.Dataset, eps, values, gamma, *, dim: int, width: int,
     hit = flat < block * k * n
     slot, j = jnp.minimum(flat // n, block * k - 1), flat % n
     overflow = overflow + jnp.maximum(jnp.sum(kernel, dtype=jnp.int32) - cap, 0)
-    return _add_pairs(sums, rows, kernel, slot, j, hit, overflow)
+    write = data.candidate_mask[jnp.minimum(rows, n - 1)] & (rows < t)[:, None]
+    return _write(sums, data, rows, kernel, slot, j, hit, overflow, write, None)
 
   blocks = (t + block - 1) // block
   sums = jax.lax.fori_loop(0, blocks, one_block, sums)
@@ -338,50 +397,88 @@ def _two_sum(a, b):
   return s, (a - (s - bb)) + (b - bb)
 
 
+def _flush(sums: KernelSums, pending, theta, batch: int, buffer: int):
+  """Flushes (S[column j] += pending_j, applied_j += pending_j) the first columns whose pending
+  change is above theta, as many of the first `batch` as fit `buffer` column entries (at least
+  one: buffer >= W). Returns the sums and the number of columns flushed."""
+  n, k = sums.count.shape
+  width = sums.width
+  index = jnp.nonzero(jnp.abs(pending) > theta, size=batch, fill_value=n)[0]
+  real = index < n
+  index_c = jnp.minimum(index, n - 1)
+  length = jnp.where(real, jnp.minimum(sums.column_len[index_c], width), 0)
+  fits = real & (jnp.cumsum(length) <= buffer)  # a prefix of the real ones
+  length = jnp.where(fits, length, 0)
+  end = jnp.cumsum(length)
+  # entry g of the buffer: entry g - start of the column that holds it
+  g = jnp.arange(buffer)
+  owner = jnp.minimum(jnp.searchsorted(end, g, side="right"), batch - 1)
+  entry = jnp.minimum(g - (end - length)[owner], width - 1)
+  target = jnp.where(g < end[-1], sums.column[index_c[owner], entry], n * k)
+  applied = sums.applied[index_c]
+  new = applied + jnp.where(fits, pending[index_c], 0.0)
+  delta = new - applied  # exactly what `applied` moves by: S follows it without drift
+  lo = sums.total_lo.reshape(-1).at[target].add(delta[owner], mode="drop").reshape(n, k)
+  total, lo = _two_sum(sums.total, lo)
+  return sums._replace(total=total, total_lo=lo, applied=sums.applied.at[
+      jnp.where(fits, index, n)].set(new, mode="drop")), jnp.sum(fits, dtype=jnp.int32)
+
+
 def propagate_impl(sums: KernelSums, data: ds.Dataset, gamma, *, tol: float, batch: int,
                    max_flushes: int):
-  """Lazy value iteration over the states 0 .. t to the bound tol (module docstring).
+  """Lazy value iteration over the states 0 .. t to the bound tol (module docstring), activating
+  the passive slots whose bound no longer holds, one state per round.
 
   Returns (sums with V, flushed columns [], converged [] bool)."""
   n, k = sums.count.shape
   width = sums.width
+  batch = int(min(batch, n))
+  buffer = int(min(n * width, max(2 * width, 16384)))
   theta = tol * (1.0 - gamma)
   states = ds.state_mask(data)
   valid = data.candidate_mask & states[:, None]
   recorded = ds.transition_mask(data)
 
   def values_of(sums):
-    return jnp.where(states, jnp.max(jnp.where(valid, q_values(sums), -jnp.inf), axis=-1), 0.0)
+    best = jnp.max(jnp.where(valid & sums.active, q_values(sums), -jnp.inf), axis=-1)
+    return jnp.where(states & jnp.isfinite(best), best, 0.0), jnp.isfinite(best)
 
-  def pending_of(sums, v):
-    return jnp.where(recorded, backups(data, v, gamma, states) - sums.applied, 0.0)
+  def status(sums):
+    v, has_active = values_of(sums)
+    b = backups(data, v, gamma, states)
+    bound = _upper(data, b)[data.types]
+    violated = valid & ~sums.active & ((bound >= v[:, None] - _MARGIN) | ~has_active[:, None])
+    return v, jnp.where(recorded, b - sums.applied, 0.0), violated
 
   def cond(carry):
-    _, _, pending, flushed = carry
-    return jnp.any(jnp.abs(pending) > theta) & (flushed < max_flushes)
+    _, _, pending, violated, flushed = carry
+    return (jnp.any(jnp.abs(pending) > theta) | jnp.any(violated)) & (flushed < max_flushes)
 
   def body(carry):
-    sums, _, pending, flushed = carry
-    big = jnp.abs(pending) > theta
-    index = jnp.nonzero(big, size=batch, fill_value=n)[0]
-    active = index < n
-    index_c = jnp.minimum(index, n - 1)
-    applied = sums.applied[index_c]
-    new = applied + jnp.where(active, pending[index_c], 0.0)
-    delta = new - applied  # exactly what `applied` moves by: S follows it without drift
-    target = jnp.where(active[:, None], sums.column[index_c], n * k).reshape(-1)
-    lo = sums.total_lo.reshape(-1).at[target].add(jnp.repeat(delta, width), mode="drop")
-    total, lo = _two_sum(sums.total, lo.reshape(n, k))
-    sums = sums._replace(total=total, total_lo=lo,
-                         applied=sums.applied.at[jnp.where(active, index, n)].set(new, mode="drop"))
-    v = values_of(sums)
-    return sums, v, pending_of(sums, v), flushed + jnp.sum(active, dtype=jnp.int32)
+    sums, _, pending, violated, flushed = carry
+    state = jnp.argmax(jnp.any(violated, axis=-1))
+    sums = jax.lax.cond(jnp.any(violated), lambda s: _activate(s, data, state, violated[state]),
+                        lambda s: s, sums)
+    sums, count = _flush(sums, pending, theta, batch, buffer)
+    v, pending, violated = status(sums)
+    return sums, v, pending, violated, flushed + count
 
-  v = values_of(sums)
-  carry = (sums, v, pending_of(sums, v), jnp.zeros((), jnp.int32))
-  sums, v, pending, flushed = jax.lax.while_loop(cond, body, carry)
-  converged = ~jnp.any(jnp.abs(pending) > theta)
+  v, pending, violated = status(sums)
+  carry = (sums, v, pending, violated, jnp.zeros((), jnp.int32))
+  sums, v, pending, violated, flushed = jax.lax.while_loop(cond, body, carry)
+  converged = ~jnp.any(jnp.abs(pending) > theta) & ~jnp.any(violated)
   return sums._replace(values=v), flushed, converged
+
+
+def state_q(sums: KernelSums, data: ds.Dataset, pairs, gamma):
+  """[K] Q of the current state's candidates from its kernel pairs (add_state's) and the backups
+  of V: exact for passive slots too."""
+  slot, j, hit = pairs
+  k = data.types.shape[1]
+  b = backups(data, sums.values, gamma, ds.state_mask(data))
+  total = jnp.zeros((k,), jnp.float32).at[jnp.where(hit, slot, k)].add(b[j], mode="drop")
+  count = sums.count[data.t]
+  return jnp.where(count > 0, total / jnp.maximum(count, 1).astype(jnp.float32), 0.0)
 
 
 def exact_totals(sums: KernelSums) -> np.ndarray:
