@@ -305,9 +305,10 @@ def main(cfg: Config) -> list[dict]:
     rows.append(r)
     for engine in cfg.engines:
       p = "step" if engine == "lists" else f"{engine}_step"
+      rebuild = r.get("sparse_rebuild_s", 0.0) if engine == "sparse" else 0.0
       print(f"{r['t']:>5} {engine:>7} | {r[p + '_compile_s']:>9.2f} {r[p + '_run_s']:>8.4f} "
             f"{r[p + '_vs_paper']:>6.3f} {r.get(p + '_vs_dense', nan):>6.3f} "
-            f"{r[p + '_sweeps']:>6} | {r.get('sparse_rebuild_s', 0.0) if engine == 'sparse' else 0.0:>9.3f} "
+            f"{r[p + '_sweeps']:>6} | {rebuild:>9.3f} "
             f"{r['search_run_s']:>8.3f} {r[p + '_with_search_s']:>9.3f} "
             f"{r[p + '_amortised_s']:>8.4f} | {r.get('dense_run_s', nan):>8.3f} "
             f"{r.get('dense_vs_paper', nan):>6.2f} | {r.get(p + '_max_q_difference', nan):>7.1e} "

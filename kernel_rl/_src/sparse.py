@@ -36,9 +36,11 @@ hold few active slots and a flush is cheap. A flush scatters only the columns' r
 
 Bound of the propagation: when it stops, every b_j summed into S is within theta of b_j(V), so
 Q = T(V) up to theta on every active slot, every passive one is below its state's best by the
-margin, so ||V - T V|| <= theta and, T being a gamma-contraction in the max norm, ||V - V*|| <= theta / (1 - gamma) and ||Q - Q*|| <= theta / (1 - gamma). theta = tol (1 - gamma)
-makes both <= tol. S is a float32 pair (total + total_lo, renormalised by an exact two-sum after
-every flush), so the many small flushes do not round away.
+margin, so ||V - T V|| <= theta and, T being a gamma-contraction in the max norm,
+||V - V*|| <= theta / (1 - gamma) and ||Q - Q*|| <= theta / (1 - gamma); theta = tol (1 - gamma)
+makes both <= tol (tested against value iteration and policy iteration at gamma 0.5 and 0.9).
+S is a float32 pair (total + total_lo, renormalised by an exact two-sum after every flush), so the
+many small flushes do not round away.
 """
 
 from __future__ import annotations
@@ -147,7 +149,8 @@ def _prefilter_bound(eps, norm_a, norm_b, dim: int, feature_dim: int):
   D terms, allowed 4 D u (||P a||^2 + ||P b||^2) <= 4 D u (norm_a^2 + norm_b^2)."""
   rounding = 4.0 * np.sqrt(dim) * feature_dim * _UNIT
   gram = 4.0 * dim * _UNIT * (norm_a**2 + norm_b**2)
-  return jnp.square(eps * (1.0 + _RELATIVE) + rounding * (norm_a + norm_b)) * (1.0 + _RELATIVE) + gram
+  reach = eps * (1.0 + _RELATIVE) + rounding * (norm_a + norm_b)
+  return jnp.square(reach) * (1.0 + _RELATIVE) + gram
 
 
 def _executed_slots(data: ds.Dataset):
@@ -181,7 +184,8 @@ def _state_pairs(sums: KernelSums, data: ds.Dataset, rows, num_states, num_trans
         - 2.0 * q_proj @ exec_proj.T)
   ok = (q_mask[:, None] & (q_types[:, None] == exec_types[None, :])
         & (jnp.arange(n) < num_transitions)[None, :])
-  passed = ok & (pd <= _prefilter_bound(q_eps[:, None], q_norm[:, None], exec_norm[None, :], dim, f))
+  bound = _prefilter_bound(q_eps[:, None], q_norm[:, None], exec_norm[None, :], dim, f)
+  passed = ok & (pd <= bound)
   flat = jnp.nonzero(passed.reshape(-1), size=cap, fill_value=b * k * n)[0]
   inside = flat < b * k * n
   slot = jnp.minimum(flat // n, b * k - 1)
@@ -501,7 +505,7 @@ def _kernel_sums(data, eps, values, gamma, dim, width, tol, batch):
 
 
 def kernel_sums(data: ds.Dataset, eps, *, gamma=0.5, width: int | None = None,
-                projection_dim: int = 32, values=None, tol: float = 1e-6,
+                projection_dim: int | None = None, values=None, tol: float = 1e-6,
                 batch: int = 64) -> KernelSums:
   """The kernel counts and sums of every candidate slot of states 0 .. t against the executed
   actions j < t under eps, their reverse lists, and V by lazy value iteration to `tol` (from the
@@ -512,7 +516,7 @@ def kernel_sums(data: ds.Dataset, eps, *, gamma=0.5, width: int | None = None,
     eps: [2] (eps_grasp, eps_push).
     gamma: discount.
     width: W, slots per reverse list (default N K: never full).
-    projection_dim: D of the prefilter's projection (at most F).
+    projection_dim: D of the prefilter's projection (at most F; default min(32, F)).
     values: optional [N] warm start; the fixed point does not depend on it.
     tol: bound on ||V - V*|| (max norm) of the propagation.
     batch: columns flushed per round.
@@ -522,6 +526,7 @@ def kernel_sums(data: ds.Dataset, eps, *, gamma=0.5, width: int | None = None,
   checks.check_gamma(gamma)
   n, k, f = np.shape(data.features)
   width = n * k if width is None else width
+  projection_dim = min(32, f) if projection_dim is None else projection_dim
   checks.check_positive_int("width", width)
   checks.check_positive_int("projection_dim", projection_dim)
   checks.check_positive_int("batch", batch)
