@@ -70,6 +70,8 @@ class Config:
   """Agent engines whose step is timed."""
   dense_max_t: int = 1 << 30
   """Skip the dense reference decision and search above this t (they take minutes at 5000)."""
+  dense_search_max_t: int = 1 << 30
+  """Skip the dense reference search (all data, "empirical" target) above this t."""
   tight: bool = False
   """Dense reference at capacity t + 1 (no padding) instead of the doubling from 64."""
   seed: int = 0
@@ -139,7 +141,7 @@ def measure(t: int, cfg: Config) -> dict:
 
   import kernel_rl as kr  # pylint: disable=import-outside-toplevel
 
-  row = dict(t=t, candidates=cfg.candidates, features=256)
+  row = dict(t=t, candidates=cfg.candidates, features=256, load_average_start=os.getloadavg()[0])
   repeats = cfg.repeats if t <= 2000 else max(1, cfg.repeats - 1)
 
   # -- the agent: one capacity for the whole (synthetic) run, steps t, t + 1, ...
@@ -155,6 +157,13 @@ def measure(t: int, cfg: Config) -> dict:
       agent.rebuild()
       jax.block_until_ready(agent.kernel_sums)
       row["sparse_rebuild_s"] = time.perf_counter() - start
+      # the step after a rebuild also activates the slots whose dominance it cannot yet prove
+      row_i = t + steps
+      start = time.perf_counter()
+      agent.choose(run.features[row_i], run.types[row_i], run.candidate_mask[row_i])
+      agent.observe(float(run.rewards[row_i]), bool(run.terminal[row_i]))
+      jax.block_until_ready(agent.dataset.t)
+      row["sparse_step_after_rebuild_s"] = time.perf_counter() - start
     if engine == cfg.engines[0]:
       first_s, _ = _first_call(agent.retune)
       (search_s, search_all), out = _timed(agent.retune, repeats)
@@ -163,7 +172,10 @@ def measure(t: int, cfg: Config) -> dict:
     del agent
   for engine in cfg.engines:
     prefix = "step" if engine == "lists" else f"{engine}_step"
-    rebuild = row.get("sparse_rebuild_s", 0.0) if engine == "sparse" else 0.0
+    rebuild = 0.0
+    if engine == "sparse":  # the rebuild and what it adds to the step after it
+      rebuild = (row["sparse_rebuild_s"] + row["sparse_step_after_rebuild_s"]
+                 - row["sparse_step_run_s"])
     row[f"{prefix}_with_search_s"] = row[f"{prefix}_run_s"] + row["search_run_s"] + rebuild
     row[f"{prefix}_amortised_s"] = (row[f"{prefix}_run_s"]
                                     + (row["search_run_s"] + rebuild) / max(1.0, 0.1 * t))
@@ -188,6 +200,8 @@ def measure(t: int, cfg: Config) -> dict:
     row[f"{prefix}_run_s"], row[f"{prefix}_run_s_all"] = run_s
     if prefix == "dense":
       row["policy_iterations"] = int(out.iterations)
+  if t > cfg.dense_search_max_t:
+    return row
   search = lambda: kr.loso_bandwidth_search(data, learner="model", gamma=0.5, target="empirical",
                                             num_folds=cfg.num_folds, num_halvings=10, grid_size=8)
   first_s, _ = _first_call(search)
@@ -208,22 +222,23 @@ def _ratios(row: dict) -> None:
   for prefix in ("step", "sparse_step"):
     if f"{prefix}_run_s" in row and "dense_run_s" in row:
       row[f"{prefix}_vs_dense"] = row[f"{prefix}_run_s"] / row["dense_run_s"]
+    if f"{prefix}_run_s" in row and "dense_search_run_s" in row:
       row[f"{prefix}_with_search_vs_dense"] = row[f"{prefix}_with_search_s"] / (
           row["dense_run_s"] + row["dense_search_run_s"])
 
 
 def _drift(sums) -> float:
-  """Largest |S - sum of the b_j its columns hold| (float64 on the host): the float32 drift of
-  the sparse engine's incremental sums."""
+  """Largest |S - sum of the b_j its columns hold| over the active slots (float64 on the host):
+  the float32 drift of the sparse engine's incremental sums (passive slots are stale by design)."""
   import numpy as np  # pylint: disable=import-outside-toplevel
 
   column = np.asarray(sums.column)
   n, k = np.shape(sums.count)
-  exact = np.zeros(n * k + 1)
-  np.add.at(exact, column.reshape(-1), np.repeat(np.asarray(sums.applied, np.float64),
-                                                 column.shape[1]))
+  exact = np.bincount(column.reshape(-1), np.repeat(np.asarray(sums.applied, np.float64),
+                                                   column.shape[1]), minlength=n * k + 1)
   total = np.asarray(sums.total, np.float64) + np.asarray(sums.total_lo, np.float64)
-  return float(np.max(np.abs(total.reshape(-1) - exact[: n * k])))
+  active = np.asarray(sums.active).reshape(-1)
+  return float(np.max(np.abs(total.reshape(-1) - exact[: n * k])[active], initial=0.0))
 
 
 def _agent_steps(run, eps, t, steps, engine, prefix, row, cfg):
