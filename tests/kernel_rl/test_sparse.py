@@ -232,3 +232,17 @@ def test_sparse_bad_input(rng):
     kr.kernel_sums(data, [1.0, 1.0], values=np.zeros(3))
   with pytest.raises(ValueError, match="tol"):
     kr.kernel_sums(data, [1.0, 1.0], tol=0.0)
+
+
+def test_full_columns_report_overflow():
+  """Columns of W = 3 slots fill within a few steps at an eps that links every pair of a type: the
+  dropped pairs are counted in `saturated`; with W = N K none is."""
+  counts = {}
+  for width in (3, 16 * K):
+    env = toy_clutter.ToyClutter(2, K, F)
+    agent = kr.KernelRLAgent(F, K, engine="sparse", initial_capacity=16, retune_every=0,
+                             eps=(1e3, 1e3), max_column=width, seed=0)
+    toy_clutter.run(agent, env, 10)
+    agent.choose(*env.candidates())
+    counts[width] = int(agent.last_decision.saturated)
+  assert counts[3] > 0 and counts[16 * K] == 0
