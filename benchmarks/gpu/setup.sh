@@ -1,10 +1,11 @@
 # Sourced by each GPU call (benchmarks/gpu/*.sh, run from the repository root on the device machine).
 # The wheels the GPU image lacks travel in the ignored folders .w1 .w2 .w3 (64 MiB a call, one folder per
-# call, back to back while the machine is warm; benchmarks/README.md "Device calls" says what goes where):
+# call, back to back while the machine is warm; benchmarks/README.md "Device calls" says what goes where),
+# or, for MJX-JAX alone in one call, in .wm (MuJoCo, MJX and the small wheels, no Warp):
 # each call copies what it carries to /tmp/stage (which outlives the call), unpacks MuJoCo Warp once both
 # halves of its xz archive are there, installs the staged wheels into /tmp/site, and defines `pack`.
 S=/tmp/stage; mkdir -p $S /tmp/site
-for d in .w1 .w2 .w3; do [ -d $d ] && cp -rn $d/* $S/; done
+for d in .w1 .w2 .w3 .wm; do [ -d $d ] && cp -rn $d/* $S/; done
 if [ -f $S/warp.tar.xz.part01 ] && [ ! -d /tmp/site/warp ]; then cat $S/warp.tar.xz.part0* | xz -d | tar x -C /tmp/site; fi
 ls $S/*.whl >/dev/null 2>&1 && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $S/*.whl
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
