@@ -95,7 +95,8 @@ def test_prefilter_never_drops_a_neighbour(rng, dim):
 @pytest.mark.parametrize("learner", kr.LEARNERS)
 def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
   """Every step of the sparse agent against the dense decision on the same data and eps, on fresh
-  toy worlds, re-tuning (and so rebuilding) at every step, saved and loaded half-way: the same
+  toy worlds, re-tuning (and so rebuilding) at every step, saved and loaded half-way, its
+  capacity doubled at t = 12: the same
   counts, Q to 2e-5, the same action where it is clear, and the columns holding exactly the
   kernel's pairs.
 
@@ -110,8 +111,8 @@ def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
   seed = int(rng.integers(1 << 30))
   env = toy_clutter.ToyClutter(seed, K, F)
   path = tmp_path / "sparse.npz"
-  agent = kr.KernelRLAgent(F, K, learner=learner, engine="sparse", initial_capacity=24,
-                           seed=int(rng.integers(99)), path=path)
+  agent = kr.KernelRLAgent(F, K, learner=learner, engine="sparse", initial_capacity=12,
+                           seed=int(rng.integers(99)), path=path)  # doubles to 24 at t = 12
   rebuilds, last_eps, edge_steps = 0, None, 0
   for step in range(20):
     if step == 10:
@@ -154,6 +155,7 @@ def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
     assert int(got.saturated) == 0 and bool(got.converged)
     agent.observe(*env.step(action))
   assert rebuilds >= 2, "eps never changed: the test did not cross a re-tuning"
+  assert agent.capacity == 24
   assert edge_steps <= 3, "the engines disagreed at many steps: too few were checked exactly"
 
 
