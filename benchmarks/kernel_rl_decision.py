@@ -228,17 +228,21 @@ def _ratios(row: dict) -> None:
 
 
 def _drift(sums) -> float:
-  """Largest |S - sum of the b_j its columns hold| over the active slots (float64 on the host):
-  the float32 drift of the sparse engine's incremental sums (passive slots are stale by design)."""
+  """Largest |S - sum of the b_j its columns hold| (float64 on the host) over the active slots
+  whose neighbours all have columns (non-terminal; passive slots are stale by design, terminal
+  transitions keep no column): the float32 drift of the sparse engine's incremental sums."""
   import numpy as np  # pylint: disable=import-outside-toplevel
 
-  column = np.asarray(sums.column)
+  column = np.asarray(sums.column).reshape(-1)
   n, k = np.shape(sums.count)
-  exact = np.bincount(column.reshape(-1), np.repeat(np.asarray(sums.applied, np.float64),
-                                                   column.shape[1]), minlength=n * k + 1)
-  total = np.asarray(sums.total, np.float64) + np.asarray(sums.total_lo, np.float64)
-  active = np.asarray(sums.active).reshape(-1)
-  return float(np.max(np.abs(total.reshape(-1) - exact[: n * k])[active], initial=0.0))
+  width = sums.column.shape[1]
+  exact = np.bincount(column, np.repeat(np.asarray(sums.applied, np.float64), width),
+                      minlength=n * k + 1)[: n * k]
+  held = np.bincount(column, minlength=n * k + 1)[: n * k]
+  total = (np.asarray(sums.total, np.float64) + np.asarray(sums.total_lo, np.float64)).reshape(-1)
+  check = (np.asarray(sums.active).reshape(-1) & (held == np.asarray(sums.count).reshape(-1))
+           & (held > 0))
+  return float(np.max(np.abs(total - exact)[check], initial=0.0))
 
 
 def _agent_steps(run, eps, t, steps, engine, prefix, row, cfg):

@@ -8,7 +8,8 @@ For every candidate slot c = (state i, slot k) of U_t under fixed bandwidths eps
 
 which is the value iteration of `decide_on_lists_impl` (its fixed point is V_pi* of policy
 iteration). The reverse ("column") list of executed j holds the slots within eps of a_j, so a
-change of b_j reaches exactly the sums that hold it:
+change of b_j reaches exactly the sums that hold it (only non-terminal j: a terminal b_j = r_j
+never changes):
 
   add_state       s_t's K candidates against the t executed actions: their C, S; appended to the
                   columns of their neighbours
@@ -80,7 +81,8 @@ class KernelSums(NamedTuple):
     norm: [N, K] ||phi - center|| (scales the prefilter's rounding allowance).
     count: [N, K] int32 C.
     total, total_lo: [N, K] float32 S = total + total_lo (an unevaluated sum).
-    column: [N, W] int32 the slots within eps of executed action j (unordered; N K: empty).
+    column: [N, W] int32 the active slots within eps of executed action j (unordered; N K:
+      empty); empty for a terminal j, whose b_j = r_j never changes.
     column_len: [N] int32 entries of each column (beyond W they were dropped: see overflow).
     applied: [N] float32 the b_j that S holds for column j.
     values: [N] float32 V of the last propagation.
@@ -230,8 +232,9 @@ def _write(sums: KernelSums, data: ds.Dataset, rows, dense, slot, j, hit, overfl
     active = write & ~(bound + _HYSTERESIS < best)
   else:
     active = write & activate
-  dense = dense & active.reshape(-1)[:, None]
-  appended = hit & active.reshape(-1)[slot]
+  # a terminal transition's b_j = r_j never changes: its column is never flushed, not kept
+  dense = dense & active.reshape(-1)[:, None] & ~data.terminal[None, :]
+  appended = hit & active.reshape(-1)[slot] & ~data.terminal[j]
   # column position of each pair: after the column's entries, in slot order among the new ones
   rank = jnp.cumsum(dense, axis=0, dtype=jnp.int32) - 1
   position = sums.column_len[j] + rank[slot, j]
@@ -300,8 +303,9 @@ def add_transition_impl(sums: KernelSums, data: ds.Dataset, j) -> KernelSums:
   # passive slots stay out (their C and S are recomputed when they are activated)
   hit = ((survivor < n * k) & (sq <= eps * eps)
          & sums.active.reshape(-1)[jnp.minimum(survivor, n * k - 1)])
-  position = jnp.cumsum(hit, dtype=jnp.int32) - 1
-  column = jnp.full((width,), n * k, jnp.int32).at[jnp.where(hit, position, width)].set(
+  stored = hit & ~data.terminal[j]  # a terminal b_j never changes: no column to flush
+  position = jnp.cumsum(stored, dtype=jnp.int32) - 1
+  column = jnp.full((width,), n * k, jnp.int32).at[jnp.where(stored, position, width)].set(
       survivor, mode="drop")
   b = data.rewards[j].astype(jnp.float32)
   target = jnp.where(hit, survivor, n * k)
@@ -309,7 +313,7 @@ def add_transition_impl(sums: KernelSums, data: ds.Dataset, j) -> KernelSums:
       count=sums.count.reshape(-1).at[target].add(1, mode="drop").reshape(n, k),
       total_lo=sums.total_lo.reshape(-1).at[target].add(b, mode="drop").reshape(n, k),
       column=sums.column.at[j].set(column),
-      column_len=sums.column_len.at[j].set(jnp.sum(hit, dtype=jnp.int32)),
+      column_len=sums.column_len.at[j].set(jnp.sum(stored, dtype=jnp.int32)),
       applied=sums.applied.at[j].set(b),
       overflow=sums.overflow + jnp.maximum(jnp.sum(passed, dtype=jnp.int32) - width, 0))
 

@@ -41,12 +41,12 @@ def _column_kernel(sums, n, num_transitions):
   return out.reshape(n, k, n)
 
 
-def _check_columns(sums, kernel, num_states, num_transitions):
-  """Every active slot is in exactly the columns of its kernel neighbours; the active slots'
-  counts are the kernel's."""
+def _check_columns(sums, kernel, terminal, num_states, num_transitions):
+  """Every active slot is in exactly the columns of its kernel neighbours (non-terminal ones: a
+  terminal b_j never changes); the active slots' counts are the kernel's."""
   n = kernel.shape[0]
   active = np.asarray(sums.active)
-  want = kernel & active[..., None] & (np.arange(n) < num_transitions)
+  want = kernel & active[..., None] & ((np.arange(n) < num_transitions) & ~terminal)
   np.testing.assert_array_equal(_column_kernel(sums, n, num_transitions), want)
   rows = active & (np.arange(n) < num_states)[:, None]
   np.testing.assert_array_equal(np.where(rows, np.asarray(sums.count), 0),
@@ -85,7 +85,8 @@ def test_prefilter_never_drops_a_neighbour(rng, dim):
       np.testing.assert_array_equal(np.asarray(agent.last_decision.counts), want[t].sum(-1))
       agent.observe(float(rewards[t]), bool(types[t, executed[t]] == kr.GRASP))
     want = _brute_kernel(features, types, mask, executed, n - 1, n - 1, eps)
-    _check_columns(agent.kernel_sums, want, n - 1, n - 1)
+    terminal = types[np.arange(n), executed] == kr.GRASP
+    _check_columns(agent.kernel_sums, want, terminal, n - 1, n - 1)
     sq = np.sum(np.square(features[:, :, None] - features[np.arange(n), executed][None, None]), -1)
     on_edge = want & (sq == np.float32(eps[types])[..., None] ** 2)
     assert np.any(on_edge & (sq > 0)) or eps[0] == 0, "no pair at exactly eps"
@@ -137,7 +138,8 @@ def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
       q, counts = _reference_q(want, data, learner)
     else:
       q, counts = np.asarray(dense.q), np.asarray(dense.counts)
-    active = np.asarray(agent.kernel_sums.active)[..., None] & (np.arange(n) < t)
+    active = (np.asarray(agent.kernel_sums.active)[..., None]
+              & ((np.arange(n) < t) & ~data.terminal))
     mismatch = (_column_kernel(agent.kernel_sums, n, t) != (want & active)) & active
     assert not np.any(mismatch & ~on_edge), np.argwhere(mismatch & ~on_edge)
     if learner == "model" and mismatch.any() or not np.array_equal(got.counts, counts):
@@ -161,7 +163,8 @@ def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
 
 def test_sums_do_not_drift(rng):
   """After a run of flushes, S = total + total_lo equals the float64 sum of the b_j its columns
-  hold, on every active slot, to float32 rounding of one sum."""
+  hold, to float32 rounding of one sum, on every active slot whose neighbours all have columns
+  (non-terminal: here the pushes)."""
   env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F)
   agent = kr.KernelRLAgent(F, K, engine="sparse", initial_capacity=48, retune_every=0,
                            eps=(2.0, 2.0), seed=1)
@@ -172,15 +175,17 @@ def test_sums_do_not_drift(rng):
     agent.observe(*env.step(action))
   agent.choose(*env.candidates())
   sums = agent.kernel_sums
-  column = np.asarray(sums.column)
+  column = np.asarray(sums.column).reshape(-1)
   n, k = np.shape(sums.count)
-  exact = np.zeros(n * k + 1)
-  np.add.at(exact, column.reshape(-1), np.repeat(np.asarray(sums.applied, np.float64),
-                                                 column.shape[1]))
+  width = sums.column.shape[1]
+  exact = np.bincount(column, np.repeat(np.asarray(sums.applied, np.float64), width),
+                      minlength=n * k + 1)[: n * k]
+  held = np.bincount(column, minlength=n * k + 1)[: n * k]
   total = (np.asarray(sums.total, np.float64) + np.asarray(sums.total_lo)).reshape(-1)
-  active = np.asarray(sums.active).reshape(-1)
-  assert flushed > 0
-  np.testing.assert_allclose(total[active], exact[: n * k][active], rtol=1e-6, atol=1e-6)
+  check = np.asarray(sums.active).reshape(-1) & (held == np.asarray(sums.count).reshape(-1))
+  check &= held > 0
+  assert flushed > 0 and check.sum() > 10
+  np.testing.assert_allclose(total[check], exact[check], rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.parametrize("gamma", [0.5, 0.9])
