@@ -9,11 +9,13 @@ batch is the parallelism), and the concurrency-optimised scheduler was seen to d
 batched Cholesky of the implicitfast integrator at >= 256 envs.
 
 jaxlib 0.10's LAPACK kernels (QR, Cholesky, ...) split a batch into tasks on XLA:CPU's intra-op thread
-pool and block their own pool thread until those tasks finish; with several host devices every device's
-computation holds a pool thread too, so a pool no larger than the calls blocked at once deadlocks (seen:
-the orthogonal initialisation inside a sharded sweep, 2-4 host devices on 2 cores, most runs). jaxlib
-0.11.1+ builds leave that path out. So for jaxlib < 0.11 with more than one host device, the pool is
-sized (``PJRT_NPROC``, read when the CPU client starts) well above what can block at once.
+pool and block their own pool thread until those tasks finish, so a pool no larger than the calls blocked
+at once deadlocks. Seen: the orthogonal initialisation inside a sharded sweep (2-4 host devices on 2
+cores, most runs, every device's computation holding a pool thread too), and with one host device on 2
+cores (a pool of 2): the third task of a `scripts/curriculum.py` run stopped in the initialisation of its
+3 seeds, two pool threads in `lapack_sgeqrf_ffi` -> `ParallelBatchMap` waiting for each other's tasks, no
+CPU used for 40 min. jaxlib 0.11.1+ builds leave that path out. So for jaxlib < 0.11 the pool is sized
+(``PJRT_NPROC``, read when the CPU client starts) well above what can block at once, one device included.
 
 XLA reads ``XLA_FLAGS`` when its backend first initialises, so call :func:`configure_cpu` before the
 first JAX computation (importing jax is fine). Scripts, benchmarks and the test configuration do this;
@@ -59,7 +61,7 @@ def _backends_initialised() -> bool:
 
 def configure_cpu(num_devices: int | None = None) -> str:
   """Appends the CPU XLA flags (and optionally a host device count) to ``XLA_FLAGS``; with jaxlib < 0.11
-  and more than one host device, also sets ``PJRT_NPROC`` (unless set) to avoid its LAPACK deadlock.
+  also sets ``PJRT_NPROC`` (unless set) to avoid its LAPACK deadlock.
 
   Args:
     num_devices: if given, expose this many CPU devices (for sharded sweeps on one host).
@@ -87,6 +89,6 @@ def configure_cpu(num_devices: int | None = None) -> str:
     )
   os.environ["XLA_FLAGS"] = " ".join(flags)
   host_devices = max([int(f.split("=")[1]) for f in flags if f.startswith(DEVICE_COUNT_FLAG + "=")] or [1])
-  if host_devices > 1 and _jaxlib_version() < (0, 11) and "PJRT_NPROC" not in os.environ:
+  if _jaxlib_version() < (0, 11) and "PJRT_NPROC" not in os.environ:
     os.environ["PJRT_NPROC"] = str(max(os.cpu_count() or 1, POOL_THREADS_PER_DEVICE * host_devices))
   return os.environ["XLA_FLAGS"]

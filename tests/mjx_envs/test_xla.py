@@ -36,6 +36,14 @@ def test_old_jaxlib_with_several_host_devices_gets_a_larger_pool(fresh):
   assert int(os.environ["PJRT_NPROC"]) == max(os.cpu_count() or 1, 4 * xla.POOL_THREADS_PER_DEVICE)
 
 
+@pytest.mark.parametrize("num_devices", [1, None])
+def test_old_jaxlib_with_one_host_device_gets_a_larger_pool_too(fresh, num_devices):
+  # one device on 2 cores deadlocked too: two of the initialisation's QRs blocked the 2 pool threads
+  _set_jaxlib(fresh, (0, 10, 2))
+  xla.configure_cpu(num_devices)
+  assert int(os.environ["PJRT_NPROC"]) == max(os.cpu_count() or 1, xla.POOL_THREADS_PER_DEVICE)
+
+
 def test_old_jaxlib_device_count_from_xla_flags(fresh):
   _set_jaxlib(fresh, (0, 10, 2))
   fresh.setenv("XLA_FLAGS", f"{xla.DEVICE_COUNT_FLAG}=3")
@@ -45,8 +53,6 @@ def test_old_jaxlib_device_count_from_xla_flags(fresh):
 
 @pytest.mark.parametrize("version, num_devices, preset", [
     ((0, 12, 1), 4, None),   # newer jaxlib: no LAPACK pool path, nothing to do
-    ((0, 10, 2), 1, None),   # one device: nothing to do
-    ((0, 10, 2), None, None),
     ((0, 10, 2), 4, "5"),    # the user's own setting wins
 ])
 def test_pool_left_alone(fresh, version, num_devices, preset):
