@@ -158,8 +158,8 @@ def test_sparse_agent_decides_as_the_dense_kernel(rng, tmp_path, learner):
     agent.observe(*env.step(action))
   assert rebuilds >= 2, "eps never changed: the test did not cross a re-tuning"
   assert agent.capacity == 24
-  # A boundary pair decides a step in about one in seven here (4 of 20 steps with TEST_SEED=55 and
-  # in a CI run, at most 3 in five other seeds): ask for at least half of the 20 steps checked
+  # A boundary pair decides a step in about one in seven here (4 of 20 steps with TEST_SEED=55, at
+  # most 3 in five other seeds): ask for at least half of the 20 steps checked
   # exactly, which a rate of 1/7 misses with probability 2e-5 (binomial), where the earlier bound of
   # 3 failed about one seed in three.
   assert edge_steps <= 10, f"the engines disagreed at {edge_steps} of 20 steps: too few checked exactly"
