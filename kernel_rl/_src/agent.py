@@ -29,8 +29,8 @@ _CONFIG_KEYS = ("feature_dim", "num_candidates", "learner", "gamma", "alpha", "s
 ENGINES = ("lists", "dense", "sparse")
 # Columns flushed per round of the sparse engine's lazy value iteration.
 _FLUSH_BATCH = 512
-# Bound on ||V - V*|| of its lazy value iteration (the lists engine stops its sweeps at the same).
-_SPARSE_TOL = 1e-6
+# Bound on ||V - V*|| of the lists engine's sweeps and of the sparse engine's lazy value iteration.
+_VALUE_TOL = 1e-6
 _FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")
 
 
@@ -50,11 +50,6 @@ def _capacity_for(rows: int, initial: int) -> int:
 _build = jax.jit(nbr.build_impl, static_argnames=("width",))
 
 
-def _rebuild_program(data, eps, values, gamma, *, dim, width):
-  """The sparse engine's sums of states 0 .. t-1 from scratch under eps (`sparse.rebuild_impl`)."""
-  return sparse.rebuild_impl(data, eps, values, gamma, dim=dim, width=width)
-
-
 def _record_state(data: Dataset, features, types, mask) -> Dataset:
   row = data.t
   return data._replace(features=data.features.at[row].set(features),
@@ -69,10 +64,10 @@ def _choose_program(data, lists, features, types, mask, eps, key, gamma, alpha, 
   if engine == "lists":
     lists = nbr.add_state_impl(lists, data, data.t)
     decision = decide_on_lists_impl(data, lists, eps, key, gamma, alpha, values, learner=learner,
-                                    tol=1e-6, max_sweeps=1000)
+                                    tol=_VALUE_TOL, max_sweeps=1000)
   elif engine == "sparse":
     lists, decision = decide_on_sums_impl(data, lists, key, gamma, alpha, learner=learner,
-                                          tol=_SPARSE_TOL, batch=_FLUSH_BATCH,
+                                          tol=_VALUE_TOL, batch=_FLUSH_BATCH,
                                           max_flushes=1000 * data.capacity)
   else:
     decision = decide_impl(data, eps, key, gamma, alpha, learner=learner,
@@ -333,12 +328,12 @@ class KernelRLAgent:
     self._programs = dict(
         choose=choose.lower(data, lists, spec((k, f), jnp.float32), spec((k,), jnp.int32),
                             spec((k,), bool), spec((2,), jnp.float32), key, f32, f32,
-                            jax.eval_shape(lambda: self._values)).compile(),
+                            values).compile(),
         observe=observe.lower(data, lists, spec((), jnp.int32), f32, spec((), bool)).compile(),
         search=search.lower(data, f32, jax.eval_shape(lambda: self._search_values)).compile())
     if c["engine"] == "sparse":
       dim, width = self._sparse_shape(self.capacity)
-      rebuild = jax.jit(functools.partial(_rebuild_program, dim=dim, width=width))
+      rebuild = jax.jit(functools.partial(sparse.rebuild_impl, dim=dim, width=width))
       self._programs["rebuild"] = rebuild.lower(data, spec((2,), jnp.float32), values,
                                                 f32).compile()
 
