@@ -45,18 +45,17 @@ def _numpy_forward(encoder, head, obs, image_shape, layers, activation=np.tanh):
   return x @ np.asarray(mlp[names[-1]]["kernel"]) + np.asarray(mlp[names[-1]]["bias"])
 
 
-def test_cnn_matches_a_numpy_forward_pass():
+def test_cnn_matches_a_numpy_forward_pass(rng):
   """Actor and critic heads over one shared encoder, against NumPy."""
   image_shape, layers = (20, 18, 3), ((4, 5, 2), (6, 3, 2))
   config = ppo.PPOConfig(hidden_sizes=(7,), network="cnn", cnn_layers=layers, cnn_features=9)
   networks = make_networks(config, 2, image_shape)
   size = 4 + int(np.prod(image_shape))
-  seed = int(np.random.default_rng().integers(1 << 30))
-  params = networks.init(jax.random.PRNGKey(seed), size, 0.0)
+  params = networks.init(jax.random.PRNGKey(int(rng.integers(1 << 30))), size, 0.0)
   shift = lambda tree: jax.tree.map(lambda x: x + 0.1, tree)  # non-zero biases and heads
   params = params.replace(actor=shift(params.actor), critic=shift(params.critic))
   assert set(params.actor) == {"encoder", "head"} and "encoder" not in params.critic
-  obs = np.random.default_rng(seed).normal(size=(3, size)).astype(np.float32)
+  obs = rng.normal(size=(3, size)).astype(np.float32)
   encoder = params.actor["encoder"]
   mean, _ = networks.policy(params, jnp.asarray(obs))
   np.testing.assert_allclose(mean, _numpy_forward(encoder, params.actor["head"], obs, image_shape, layers),
@@ -68,9 +67,35 @@ def test_cnn_matches_a_numpy_forward_pass():
   stacked, _ = networks.policy(params, jnp.asarray(obs).reshape(1, 3, size))
   np.testing.assert_allclose(stacked[0], mean, rtol=1e-6)
   np.testing.assert_allclose(networks.policy(params, jnp.asarray(obs[1]))[0], mean[1], rtol=1e-5)
-  # The value loss reaches the shared encoder.
+
+
+def test_the_value_gradient_reaches_the_shared_encoder(rng):
+  """The critic's gradient flows into the actor's encoder, and equals NumPy's central difference.
+  Positive pixels and encoder weights keep every ReLU on, so the gradient cannot vanish by chance
+  (with random signs, a tiny network can have every unit on the path off for all its inputs)."""
+  image_shape, layers = (20, 18, 3), ((4, 5, 2), (6, 3, 2))
+  config = ppo.PPOConfig(hidden_sizes=(7,), network="cnn", cnn_layers=layers, cnn_features=9)
+  networks = make_networks(config, 2, image_shape)
+  size, pixels = 4 + int(np.prod(image_shape)), int(np.prod(image_shape))
+  params = networks.init(jax.random.PRNGKey(int(rng.integers(1 << 30))), size, 0.0)
+  positive = lambda path, x: 0.1 * jnp.abs(x) if path[-1].key == "kernel" else jnp.full_like(x, 0.05)
+  encoder = jax.tree_util.tree_map_with_path(positive, params.actor["encoder"])
+  params = params.replace(actor={**params.actor, "encoder": encoder})
+  obs = rng.normal(size=(3, size)).astype(np.float32)
+  obs[:, -pixels:] = np.abs(obs[:, -pixels:])
   grads = jax.grad(lambda p: networks.value(p, jnp.asarray(obs)).sum())(params)
-  assert np.abs(np.asarray(grads.actor["encoder"]["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])).max() > 0
+  kernel = np.asarray(encoder["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"], np.float64)
+  direction = rng.normal(size=kernel.shape)
+  def numpy_value(k):
+    moved = jax.tree.map(np.asarray, encoder)
+    moved["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"] = k
+    return _numpy_forward(moved, params.critic, obs.astype(np.float64), image_shape, layers)[:, 0].sum()
+  h = 1e-4
+  expected = (numpy_value(kernel + h * direction) - numpy_value(kernel - h * direction)) / (2 * h)
+  got = float(np.sum(np.asarray(grads.actor["encoder"]["params"]["ImageEncoder_0"]["Conv2D_0"]["kernel"])
+                     * direction))
+  assert abs(expected) > 1e-6  # far above the difference's error (~1e-8), so a stopped gradient fails
+  np.testing.assert_allclose(got, expected, rtol=2e-3, atol=1e-7)
 
 
 def test_make_networks_errors():
