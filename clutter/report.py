@@ -46,6 +46,23 @@ def curves(rewards, scene: str):
   return window, (optimal - np.cumsum(rewards)) / t
 
 
+def push_breakdown(run) -> dict | None:
+  """Why one repetition pushed: its pushes, those that were completely new (UCB bonus inf, so
+  chosen at random among the new candidates, §6), those new ones taken while a grasp had Q >= 0.9,
+  and the rest (chosen by Q + bonus) with the count whose push Q beat the best grasp's. None for
+  logs without the per-decision diagnostics."""
+  if "bonus" not in run:
+    return None
+  push = np.asarray(run["type"]) == kr.PUSH
+  new = ~np.isfinite(np.asarray(run["bonus"], float))
+  q_grasp = np.nan_to_num(np.asarray(run["q_best_grasp"], float), nan=-np.inf)
+  q_push = np.nan_to_num(np.asarray(run["q_best_push"], float), nan=-np.inf)
+  return dict(pushes=int(push.sum()), new=int((push & new).sum()),
+              new_beside_sure_grasp=int((push & new & (q_grasp >= 0.9)).sum()),
+              by_value=int((push & ~new).sum()),
+              by_value_above_grasp=int((push & ~new & (q_push > q_grasp)).sum()))
+
+
 def _mean_std(x) -> dict:
   x = np.asarray(x, float)
   return dict(mean=float(x.mean()), std=float(x.std()))
@@ -55,7 +72,8 @@ def figures(logs, steps, out, gamma, scene="paper"):
   """Plots Figs. 7, 8 and 6 (mean +- std over repetitions) to `<out>/figures.png`, writes the
   per-repetition curves to `<out>/curves.npz` and returns the summary: per learner, the
   repetitions that cleared within 100 steps, rewards, clearing and reset steps, Figs. 7 and 8 at
-  the last step and averaged over the run (mean and std over repetitions), decision time and ARI."""
+  the last step and averaged over the run (mean and std over repetitions), decision time, ARI and
+  each repetition's `push_breakdown`."""
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
@@ -87,6 +105,7 @@ def figures(logs, steps, out, gamma, scene="paper"):
                                 [run["learn_s"][~run["cold"].astype(bool)] for run in runs
                                  if "learn_s" in run]),
                             mean_ari=_mean_of_means([run["ari"] for run in runs]),
+                            pushes=[push_breakdown(run) for run in runs],
                             total_reward_stats=_mean_std(r.sum(1)),
                             fig7_last=_mean_std(avg[:, -1]), fig7_mean=_mean_std(avg.mean(1)),
                             fig8_last=_mean_std(regret[:, -1]),
@@ -101,10 +120,17 @@ def figures(logs, steps, out, gamma, scene="paper"):
 
 def load_logs(folder: str) -> dict[str, list[dict[str, np.ndarray]]]:
   """The per-step logs of every `<learner>_<rep>.npz` in `folder` (runs of `experiment.run`),
-  per learner in repetition order, without the world states."""
+  per learner in repetition order, without the world states. `folder` may instead be a
+  `logs_<scene>.npz` that `scripts/clutter_figures.py` wrote (keys `<learner>/<rep>/<key>`)."""
   import re  # pylint: disable=import-outside-toplevel
 
   logs: dict[str, dict[int, dict]] = {}
+  if os.path.isfile(folder):
+    with np.load(folder) as saved:
+      for name in saved.files:
+        learner, rep, key = name.split("/")
+        logs.setdefault(learner, {}).setdefault(int(rep), {})[key] = saved[name]
+    return {learner: [runs[r] for r in sorted(runs)] for learner, runs in logs.items()}
   for name in sorted(os.listdir(folder)):
     match = re.fullmatch(r"(model|value_regression)_(\d+)\.npz", name)
     if match:

@@ -4,9 +4,10 @@
         --figure docs/clutter_fig7_fig8.png --results results/clutter
 
 Each folder holds the `<learner>_<rep>.npz` logs of one scene (several folders per scene are
-merged, e.g. one per learner). Writes the figure, `<results>/summary.json` (per scene and learner:
+merged, e.g. one per learner); a `logs_<scene>.npz` that this script wrote stands for its folders,
+so the shipped summary is redone from `results/`. Writes the figure, `<results>/summary.json` (per scene and learner:
 clearing, rewards, Figs. 7 and 8 at the last step and averaged over the run, mean and std over
-repetitions, decision times, ARI) and `<results>/logs_<scene>.npz` (every repetition's per-step log,
+repetitions, decision times, ARI, why each repetition pushed) and `<results>/logs_<scene>.npz` (every repetition's per-step log,
 without the world states: what the figure is drawn from).
 """
 
@@ -25,9 +26,9 @@ from atomicio import write_json, write_npz
 @dataclasses.dataclass(frozen=True)
 class Args:
   paper: tuple[str, ...] = ()
-  """Run folders of the paper's scene."""
+  """Run folders of the paper's scene (or a `logs_paper.npz` this script wrote)."""
   pile: tuple[str, ...] = ()
-  """Run folders of random piles (--scene pile)."""
+  """Run folders of random piles, --scene pile (or a `logs_pile.npz` this script wrote)."""
   figure: str = "docs/clutter_fig7_fig8.png"
   results: str = "results/clutter"
   steps: int = 100

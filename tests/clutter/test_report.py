@@ -35,3 +35,33 @@ def test_decision_time_leaves_out_the_compiling_steps(rng, tmp_path):
   summary = report.figures({"model": runs}, steps, str(tmp_path), 0.5)
   want = np.mean([run["decision_s"][~run["cold"]].mean() for run in runs])
   np.testing.assert_allclose(summary["model"]["mean_decision_s"], want)
+
+
+def test_push_breakdown_counts_why_each_push_was_chosen(rng, tmp_path):
+  steps = int(rng.integers(20, 60))
+  run = _log(rng, steps)
+  run.update(bonus=np.where(rng.random(steps) < 0.4, np.inf, rng.random(steps)),
+             q_best_grasp=np.where(rng.random(steps) < 0.2, np.nan, rng.random(steps)),
+             q_best_push=rng.random(steps))
+  want = dict(pushes=0, new=0, new_beside_sure_grasp=0, by_value=0, by_value_above_grasp=0)
+  for t, b, qg, qp in zip(run["type"], run["bonus"], run["q_best_grasp"], run["q_best_push"]):
+    if t != kr.PUSH:
+      continue
+    want["pushes"] += 1
+    if b == np.inf:
+      want["new"] += 1
+      want["new_beside_sure_grasp"] += int(qg >= 0.9)  # NaN (no grasp) compares False
+    else:
+      want["by_value"] += 1
+      want["by_value_above_grasp"] += int(np.isnan(qg) or qp > qg)
+  assert report.push_breakdown(run) == want
+  assert report.push_breakdown(_log(rng, steps)) is None  # a log without the diagnostics
+  # The summary carries it, and a saved logs file reads back as the folders it came from.
+  summary = report.figures({"model": [run]}, steps, str(tmp_path), 0.5)
+  assert summary["model"]["pushes"] == [want]
+  path = tmp_path / "logs_pile.npz"
+  np.savez(path, **{f"model/0/{k}": v for k, v in run.items()})
+  (back,) = report.load_logs(str(path))["model"]
+  assert set(back) == set(run)
+  for key, value in run.items():
+    np.testing.assert_array_equal(back[key], value)  # NaNs compare equal here
