@@ -5,6 +5,7 @@
 # source, as its CPU rows in docs/results.md); B, random and isolation from scratch, where B learns and from
 # that policy does not (docs/tasks.md). Falls back to MJX-JAX if warp fails.
 #   TASKS="extraction_distractors_a extraction_distractors_b" TRAIN=190 bash benchmarks/gpu/grid19.sh
+# EXTRA adds curriculum.py options (isolation: EXTRA="--log-std-init -1", as its CPU rows).
 source benchmarks/gpu/setup.sh
 export WARP_CACHE_PATH=/tmp/warpcache
 SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
@@ -17,7 +18,7 @@ grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
     --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --updates-per-chunk 2 \
     --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out /tmp/runs/$1 \
-    --results $R/results 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
+    --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
   return ${PIPESTATUS[0]}
 }
 python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
