@@ -6,8 +6,8 @@
 # that policy does not (docs/tasks.md). Falls back to MJX-JAX if warp fails.
 #   TASKS="extraction_distractors_a extraction_distractors_b" TRAIN=190 bash benchmarks/gpu/grid19.sh
 # EXTRA adds curriculum.py options (isolation: EXTRA="--log-std-init -1", as its CPU rows).
-# TRAIN counts training only: setup and the first compile took ~120 s on MJX-JAX (slide, H100), and the
-# evaluation comes after training, so keep TRAIN <= LIMIT - 170 (TRAIN=170 LIMIT=280 was cut before it).
+# TRAIN counts training only: setup and the first compile took ~150 s on MJX-JAX (slide, H100), and the
+# evaluation comes after training, so keep TRAIN <= LIMIT - 200 (TRAIN=170 LIMIT=280 was cut before it).
 source benchmarks/gpu/setup.sh
 export WARP_CACHE_PATH=/tmp/warpcache
 SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
