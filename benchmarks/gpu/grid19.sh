@@ -1,5 +1,5 @@
-# GPU calls for issue #19, after stage.sh twice (.w1, .w2): the first carries .w3 (MuJoCo complete from
-# then on), later ones nothing. The thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
+# GPU calls for issue #19 (benchmarks/README.md, "Device calls": Warp is complete from the third call of a
+# lease on, MJX-JAX before). The thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
 # program per task, the next task compiling while this one trains) of each task in $TASKS on warp, 256
 # envs per run, `attach` on. Formation A starts from grasp_extraction's CPU policy (results/cpu/issue19/
 # source, as its CPU rows in docs/results.md); B, random and isolation from scratch, where B learns and from

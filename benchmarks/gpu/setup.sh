@@ -1,12 +1,17 @@
 # Sourced by each GPU call (benchmarks/gpu/*.sh, run from the repository root on the device machine).
-# The wheels the GPU image lacks travel in the ignored folders .w1 .w2 .w3 (64 MiB a call, one folder per
-# call, back to back while the machine is warm; benchmarks/README.md "Device calls" says what goes where),
-# or, for MJX-JAX alone in one call, in .wm (MuJoCo, MJX and the small wheels, no Warp):
-# each call copies what it carries to /tmp/stage (which outlives the call), unpacks MuJoCo Warp once both
-# halves of its xz archive are there, installs the staged wheels into /tmp/site, and defines `pack`.
+# What the GPU image lacks travels in ignored folders built by pack_wheels.sh (64 MiB a call, back to back
+# while the machine is warm; benchmarks/README.md "Device calls"): .wm (MuJoCo, MJX and the small wheels)
+# with .w1 in the first call, then .w2, then .w3 (MuJoCo Warp's archive in three parts):
+# each call copies what it carries to /tmp/stage (which outlives the call), unpacks MuJoCo Warp once all
+# parts of its xz archive are there, installs the staged wheels into /tmp/site, and defines `pack`.
 S=/tmp/stage; mkdir -p $S /tmp/site
 for d in .w1 .w2 .w3 .wm; do [ -d $d ] && cp -rn $d/* $S/; done
-if [ -f $S/warp.tar.xz.part01 ] && [ ! -d /tmp/site/warp ]; then cat $S/warp.tar.xz.part0* | xz -d | tar x -C /tmp/site; fi
+# MuJoCo Warp's archive comes in parts over several calls: unpack it only once the parts' checksum is the
+# one staged with the first, so that a partial archive never leaves a broken /tmp/site/warp behind.
+if [ -f $S/warp.tar.xz.sha256 ] && [ ! -d /tmp/site/warp ] &&
+   [ "$(cat $S/warp.tar.xz.part0* | sha256sum | cut -d' ' -f1)" = "$(cat $S/warp.tar.xz.sha256)" ]; then
+  cat $S/warp.tar.xz.part0* | xz -d | tar x -C /tmp/site && echo "warp unpacked"
+fi
 ls $S/*.whl >/dev/null 2>&1 && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $S/*.whl
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 if [ -f $S/anchor/mjx_panda.xml ] && [ -d /tmp/site/mujoco_playground ]; then
