@@ -1,8 +1,7 @@
 """Reach / reach-and-grasp a randomly positioned cube (thesis §3.3, "Reach and grasp a randomly
 positioned cube"): the grasp-extraction task's design and rewards (eqs 3.14-3.17) with a cube placed
-at random each episode, and success on proximity (reach) or on a grasp (grasp). Reach keeps alpha = 1
-of eq. 3.14 (it learned with it, and its success bonus rewards the approach); grasp uses grasp
-extraction's 10.
+at random each episode, and success on proximity (reach) or on a grasp (grasp). Both use grasp extraction's alpha = 10 of
+eq. 3.14 (with alpha = 1 one reach seed of three never succeeded in 1 M steps; docs/tasks.md).
 
 The thesis has no zone in these tasks; here the zone of eq. 3.15 is centred on the cube's initial
 position, so the grasped-cube term rewards carrying it away exactly as in grasp extraction.
@@ -32,7 +31,7 @@ class RandomCubeConfig(PandaTaskConfig):
   """Gripper (TCP) to cube-centre distance [m] that counts as reached."""
   reward_scales: dict[str, float] = dataclasses.field(
       default_factory=lambda: {
-          "gripper_to_cube": 1.0,     # alpha of eq. 3.14: 1, not grasp extraction's 10 (docs/tasks.md)
+          "gripper_to_cube": 10.0,    # alpha of eq. 3.14, as grasp extraction (docs/tasks.md)
           "cube_from_center": 10.0,   # beta of eq. 3.15, as grasp extraction
           "task_complete": 1000.0,    # eq. 3.16
       }
@@ -78,18 +77,7 @@ class ReachRandomCube(RandomCubeTask):
     return terms, {"success": success, "grasped": info["grasped"][0]}, info
 
 
-@dataclasses.dataclass(frozen=True)
-class GraspRandomCubeConfig(RandomCubeConfig):
-  reward_scales: dict[str, float] = dataclasses.field(
-      default_factory=lambda: {
-          "gripper_to_cube": 10.0,    # alpha of eq. 3.14: 10, as grasp extraction (docs/tasks.md)
-          "cube_from_center": 10.0,   # beta of eq. 3.15
-          "task_complete": 1000.0,    # eq. 3.16
-      }
-  )
-
-
-@register("grasp_random_cube", GraspRandomCubeConfig)
+@register("grasp_random_cube", RandomCubeConfig)
 class GraspRandomCube(RandomCubeTask):
   """Success when the cube is grasped (both pads on it, gripper closed)."""
 

@@ -206,6 +206,27 @@ def test_grasp_extraction_success_needs_the_grasp_outside_the_zone():
     np.testing.assert_allclose(scaled_reward(env, terms), expected, rtol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["reach_random_cube", "grasp_random_cube"])
+def test_random_cube_reward_is_eqs_3_14_to_3_17_with_alpha_10(name):
+  """Both random-cube tasks score eq. 3.17 with grasp extraction's alpha = 10 and beta = 10
+  (docs/tasks.md: with alpha = 1 one reach seed of three never succeeded), the zone centred on the
+  cube's initial position; reach succeeds within 5 cm of the cube's centre, grasp on the grasp."""
+  env = env_of(name)
+  rng = np.random.default_rng()
+  info = info_of(env, key=int(rng.integers(1 << 30)))
+  start = np.asarray(info["zone_center"])
+  for grasped in (True, False):
+    cube = start + np.append(rng.uniform(-0.1, 0.1, 2), rng.uniform(0.0, 0.1))
+    tcp = cube + rng.uniform(-0.06, 0.06, 3)
+    data = fake_data(env, [tuple(cube)], tcp=tuple(tcp))
+    terms, flags, _ = env.evaluate(data, data, dict(info, grasped=jnp.asarray([grasped])))
+    d = np.linalg.norm(tcp - cube)
+    success = d < 0.05 if name == "reach_random_cube" else grasped
+    assert bool(flags["success"]) == success
+    expected = 10 / (100 * d + 1) + 10 * np.linalg.norm(cube - start) * grasped + 1000 * success
+    np.testing.assert_allclose(scaled_reward(env, terms), expected, rtol=1e-5)
+
+
 # ---- extraction with improved grasping (eqs 3.18-3.20) ---------------------------------------------
 def _yaw_quat(yaw):
   return (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
