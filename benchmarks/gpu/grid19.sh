@@ -23,7 +23,8 @@ grid() {  # backend, seconds left for the whole command
     --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
   return ${PIPESTATUS[0]}
 }
+autopack 30
 python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
 left=$(( ${LIMIT:-570} - SECONDS ))
 ls $R/results 2>/dev/null | grep -q json || { [ $left -gt 120 ] && { echo "no warp row: MJX-JAX"; grid mjx $left; }; }
-pack
+kill $AUTOPACK 2>/dev/null; wait $AUTOPACK 2>/dev/null; pack

@@ -23,5 +23,7 @@ python3 -c "import mujoco, warp; print('mujoco', mujoco.__version__, 'warp', war
 R=$OUT/r; mkdir -p $R
 pack() {  # the small files of every run under /tmp/runs (not checkpoints) and $R, into one tar
   (cd /tmp && find runs -name config.json -o -name summary.json -o -name metrics.npz -o -name curves.png | tar cf $R/runs.tar -T - ) 2>/dev/null
-  tar czf $OUT/results.tgz -C $OUT r
+  tar czf $OUT/.results.tgz -C $OUT r && mv $OUT/.results.tgz $OUT/results.tgz  # whole or none
 }
+# pack every $1 seconds in the background, so that a call the device tool cuts still brings the curves
+autopack() { ( while sleep ${1:-30}; do pack; done ) & AUTOPACK=$!; }
