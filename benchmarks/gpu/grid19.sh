@@ -27,4 +27,4 @@ autopack 30
 python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
 left=$(( ${LIMIT:-570} - SECONDS ))
 ls $R/results 2>/dev/null | grep -q json || { [ $left -gt 120 ] && { echo "no warp row: MJX-JAX"; grid mjx $left; }; }
-kill $AUTOPACK 2>/dev/null; wait $AUTOPACK 2>/dev/null; pack
+stop_autopack; pack

@@ -25,5 +25,11 @@ pack() {  # the small files of every run under /tmp/runs (not checkpoints) and $
   (cd /tmp && find runs -name config.json -o -name summary.json -o -name metrics.npz -o -name curves.png | tar cf $R/runs.tar -T - ) 2>/dev/null
   tar czf $OUT/.results.tgz -C $OUT r && mv $OUT/.results.tgz $OUT/results.tgz  # whole or none
 }
-# pack every $1 seconds in the background, so that a call the device tool cuts still brings the curves
-autopack() { ( while sleep ${1:-30}; do pack; done ) & AUTOPACK=$!; }
+# pack every $1 seconds in the background, so that a call the device tool cuts still brings the curves;
+# stop_autopack lets a pack in progress finish (checked each second) so that no two packs ever overlap
+autopack() {
+  rm -f /tmp/autopack.stop
+  ( while :; do for _ in $(seq ${1:-30}); do [ -e /tmp/autopack.stop ] && exit; sleep 1; done; pack; done ) &
+  AUTOPACK=$!
+}
+stop_autopack() { touch /tmp/autopack.stop; wait $AUTOPACK 2>/dev/null; }
