@@ -1,7 +1,8 @@
 """Reach / reach-and-grasp a randomly positioned cube (thesis §3.3, "Reach and grasp a randomly
 positioned cube"): the grasp-extraction task's design and rewards (eqs 3.14-3.17) with a cube placed
-at random each episode, and success on proximity (reach) or on a grasp (grasp). Both use grasp extraction's alpha = 10 of
-eq. 3.14 (with alpha = 1 one reach seed of three never succeeded in 1 M steps; docs/tasks.md).
+at random each episode, and success on proximity (reach) or on a grasp (grasp). Both use grasp
+extraction's alpha = 10 of eq. 3.14 (with alpha = 1 one reach seed of three never succeeded in 1 M
+steps; docs/tasks.md).
 
 The thesis has no zone in these tasks; here the zone of eq. 3.15 is centred on the cube's initial
 position, so the grasped-cube term rewards carrying it away exactly as in grasp extraction.
