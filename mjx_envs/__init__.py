@@ -17,6 +17,7 @@ with _contextlib.redirect_stdout(_io.StringIO()), _contextlib.redirect_stderr(_i
 
 from mjx_envs.xla import CPU_XLA_FLAGS, configure_cpu
 from mjx_envs.core import BatchedEnv, Env, State, check_action
+from mjx_envs.physics import resolve_backend
 from mjx_envs.registry import default_config, make, make_for_worlds, register, registered
 from mjx_envs import tasks  # noqa: F401  (registers the tasks)
 
@@ -32,4 +33,5 @@ __all__ = [
     "make_for_worlds",
     "register",
     "registered",
+    "resolve_backend",
 ]

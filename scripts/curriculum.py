@@ -8,7 +8,8 @@ For every task: a grid of entropy coefficients x clip ranges x seeds trained in 
 written atomically to `<results>/<task>.json` as soon as it finishes (success rate of each
 configuration as mean +- std over seeds, the best configuration, env steps, wall-clock including
 compilation, env steps/s, the device) with the command that regenerates it. The next task compiles in
-a background thread while the current one trains (`--no-pipeline` to compile each in turn). `--time-budget` stops
+a background thread while the current one trains (`--no-pipeline` to compile each in turn, as the warp
+backend always does). `--time-budget` stops
 before a task that would not fit, so a lease-limited GPU call always returns finished rows.
 """
 
@@ -64,7 +65,8 @@ class CurriculumConfig:
   wall-clock still fits in what is left."""
   pipeline: bool = True
   """Compile the next task's programs in a background thread while this task trains (XLA compiles on the
-  host's cores while the device trains); a task's compile_s then overlapped the previous task."""
+  host's cores while the device trains); a task's compile_s then overlapped the previous task. Not on
+  the warp backend, whose CUDA graph capture a compile in another thread breaks (`_on_warp`)."""
   out: pathlib.Path = pathlib.Path("runs/curriculum")
   """Sweep output directories go here, one per task."""
   results: pathlib.Path = pathlib.Path("results")
@@ -163,11 +165,15 @@ def main(cfg: CurriculumConfig) -> None:
 
   device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
   sweeps = [_sweep_config(task, cfg, mjx_envs, ppo, init_policies.get(task)) for task in cfg.tasks]  # every task checked up front
+  pipeline = cfg.pipeline and not _on_warp(cfg, mjx_envs)
+  if cfg.pipeline and not pipeline:
+    print("compiling each task in turn: the warp backend captures CUDA graphs, which a compile in another "
+          "thread breaks", flush=True)
   start = time.perf_counter()
   last_wall = 0.0
   # One worker compiles the next task's programs while this one trains (`ppo.prepare_sweep`).
   with concurrent.futures.ThreadPoolExecutor(1) as compiler:
-    pending = compiler.submit(ppo.prepare_sweep, sweeps[0]) if cfg.pipeline else None
+    pending = compiler.submit(ppo.prepare_sweep, sweeps[0]) if pipeline else None
     for i, (task, sweep) in enumerate(zip(cfg.tasks, sweeps)):
       left = cfg.time_budget - (time.perf_counter() - start)
       if cfg.time_budget and left < last_wall:  # later tasks fit no better: skip them all
@@ -179,13 +185,13 @@ def main(cfg: CurriculumConfig) -> None:
       tic = time.perf_counter()
       prepared = pending and pending.result()
       pending = None
-      if cfg.pipeline and i + 1 < len(sweeps):
+      if pipeline and i + 1 < len(sweeps):
         pending = compiler.submit(ppo.prepare_sweep, sweeps[i + 1])
       result = ppo.run_sweep(sweep, progress=sys.stdout.isatty(), prepared=prepared)
       last_wall = time.perf_counter() - tic
       steps = int(result.metrics["charts/env_steps"][0, 0, -1])
       row = _row(task, cfg, result, last_wall, steps, device)
-      row["compile_overlapped"] = bool(i and cfg.pipeline)  # compiled while the previous task trained
+      row["compile_overlapped"] = bool(i and pipeline)  # compiled while the previous task trained
       row["physics"] = json.loads((pathlib.Path(sweep.out) / "config.json").read_text())["physics"]
       cfg.results.mkdir(parents=True, exist_ok=True)
       checkpoint.write_json(cfg.results / f"{task}.json", row)
@@ -199,6 +205,16 @@ def main(cfg: CurriculumConfig) -> None:
             f"{', overlapping the previous task' if row['compile_overlapped'] else ''}), "
             f"{row['env_steps_per_s']:,.0f} env steps/s", flush=True)
   print(f"curriculum: {len(cfg.tasks)} tasks in {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def _on_warp(cfg, mjx_envs) -> bool:
+  """Whether a task of `cfg` runs on the warp backend. MJX's Warp implementation records its kernels as
+  CUDA graphs at a program's first run; a compile in another thread loads modules and allocates memory
+  meanwhile, which invalidates the capture (an H200 call failed with "Warp CUDA error 1: invalid
+  argument (in function wp_cuda_graph_create_exec)" while the next task compiled; docs/results.md), so
+  on warp the tasks compile in turn."""
+  backends = {getattr(mjx_envs.default_config(task, **cfg.task_options), "backend", "auto") for task in cfg.tasks}
+  return any(mjx_envs.resolve_backend(b) == "warp" for b in backends)
 
 
 def _sweep_config(task, cfg, mjx_envs, ppo, init_policy=None):

@@ -57,3 +57,33 @@ def test_first_seed_reaches_the_sweep(tmp_path, rng):
   cfg = curriculum.CurriculumConfig(**{**cfg.__dict__, "seeds": count})
   sweep = curriculum._sweep_config(TASKS[0], cfg, mjx_envs, ppo)  # pylint: disable=protected-access
   assert ppo.sweep.build_grid(sweep).seeds == list(range(first, first + count))
+
+
+def test_warp_tasks_compile_in_turn(tmp_path, monkeypatch):
+  """On the warp backend the next task is not compiled while one trains: MuJoCo Warp captures CUDA
+  graphs, and a background compile's module loads and allocations invalidate the capture (an H200 call
+  failed so, docs/results.md). Nothing of the next task is prepared before the current one has trained."""
+  import mjx_envs  # pylint: disable=import-outside-toplevel
+
+  events = []
+  prepare, run = ppo.prepare_sweep, ppo.run_sweep
+
+  def logged_prepare(sweep):
+    events.append(("prepare", sweep.task))
+    return prepare(sweep)
+
+  def logged_run(sweep, **kwargs):
+    events.append(("run", sweep.task))
+    result = run(sweep, **kwargs)
+    events.append(("ran", sweep.task))
+    return result
+
+  monkeypatch.setattr(ppo, "prepare_sweep", logged_prepare)
+  monkeypatch.setattr(ppo, "run_sweep", logged_run)
+  # the curriculum asks which backend the tasks resolve to; the envs themselves stay native
+  monkeypatch.setattr(mjx_envs, "resolve_backend", lambda name: "warp")
+  curriculum.main(_config(tmp_path, "warp", pipeline=True))
+  done = events.index(("ran", TASKS[0]))
+  assert ("prepare", TASKS[1]) not in events[:done], events  # (run_sweep prepares the rest itself)
+  rows = [json.loads((tmp_path / "warp" / "results" / f"{t}.json").read_text()) for t in TASKS]
+  assert [r["compile_overlapped"] for r in rows] == [False, False]
