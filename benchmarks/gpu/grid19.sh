@@ -1,10 +1,12 @@
 # GPU calls for issue #19 (benchmarks/README.md, "Device calls": Warp is complete from the third call of a
 # lease on, MJX-JAX before). The thesis grid (ent {0, 0.005, 0.01} x clip {0.1, 0.2} x 3 seeds, one
-# program per task, the next task compiling while this one trains) of each task in $TASKS on warp, 256
+# program per task; on MJX-JAX the next task compiles while this one trains) of each task in $TASKS on warp, 256
 # envs per run, `attach` on. Formation A starts from grasp_extraction's CPU policy (results/cpu/issue19/
 # source, as its CPU rows in docs/results.md); B, random and isolation from scratch, where B learns and from
 # that policy does not (docs/tasks.md). Falls back to MJX-JAX if warp fails.
-#   TASKS="extraction_distractors_a extraction_distractors_b" TRAIN=190 bash benchmarks/gpu/grid19.sh
+#   TASKS="extraction_distractors_b" TRAIN=330 LIMIT=585 bash benchmarks/gpu/grid19.sh
+# One task per call: on warp curriculum.py compiles the tasks in turn (a compile beside a CUDA graph
+# capture broke one), so a second task in the call would not overlap; A's grid took 258 s on an H200.
 # EXTRA adds curriculum.py options (isolation: EXTRA="--log-std-init -1", as its CPU rows).
 # TRAIN counts training only: setup and the first compile took ~150 s on MJX-JAX (slide, H100), and the
 # evaluation comes after training, so keep TRAIN <= LIMIT - 200 (TRAIN=170 LIMIT=280 was cut before it).
