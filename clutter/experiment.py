@@ -255,6 +255,45 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
   return {k2: np.asarray(v) for k2, v in log.items()}
 
 
+def push_need(cfg: Config, rep: int, key) -> dict:
+  """What pushes can do in repetition `rep`'s first scene: every candidate grasp of it executed
+  from the same state, and every candidate push followed by every candidate grasp of the state it
+  leaves (all of a state's candidates, not `NUM_CANDIDATES` drawn). A push is worth its grasp
+  under the discount only where no grasp succeeds without it (with gamma 0.5, a push then a sure
+  grasp earns 0.5, a sure grasp 1).
+
+  Returns dict(grasps=[n_g] 0/1 successes, pushes=[n_p] dicts (point, angle: the push's; left: an
+  object left the scene's area; grasps: the successes after it, empty if it left)).
+  """
+  setting = _Setting(cfg, rep)
+  ex = setting.world.exec
+  rng = np.random.default_rng([9, rep])
+
+  def all_grasps(k):
+    grid, _, _, seg = setting.world.observe(jax.random.fold_in(key, k))
+    actions, _, _ = act.candidates(grid, seg, rng, num_candidates=1 << 20,
+                                   min_height=setting.min_height)
+    start, successes = ex.state(), []
+    for a in actions:
+      if isinstance(a, Grasp):
+        ex.set_state(start)
+        successes.append(float(ex.grasp(a)))
+    ex.set_state(start)
+    return successes, [a for a in actions if not isinstance(a, Grasp)]
+
+  start = ex.state()
+  grasps, pushes = all_grasps(0)
+  after = []
+  for i, a in enumerate(pushes):
+    ex.set_state(start)
+    ex.push(a)
+    left = setting.left()
+    after.append(dict(point=[float(v) for v in a.point], angle=float(a.angle), left=left,
+                      grasps=[] if left else all_grasps(i + 1)[0]))
+  ex.set_state(start)
+  return dict(grasps=grasps, pushes=after)
+
+
 def run(cfg: Config, out: str, *, resume: bool = False) -> dict:
   """Every repetition of every learner into `out`, then `figures.png` and `summary.json` there.
 

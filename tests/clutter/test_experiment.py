@@ -33,3 +33,17 @@ def test_a_scene_with_nothing_eligible_is_reset(rng):
   assert not world.exec.removed.any()
   np.testing.assert_allclose(world.exec.object_positions()[:, :2],
                              np.array([s.pos[:2] for s in world.scene.objects]), atol=5e-3)
+
+
+def test_push_need_of_the_paper_scene_is_a_push_along_the_corridor(rng):
+  """`push_need` measures what the paper's scene was built for (§8: neither object can be grasped
+  until one is pushed): no candidate grasp of the start succeeds; after the box's forward push (which
+  rolls the pipe away) a grasp does; no sideways push (into a side wall) frees anything."""
+  cfg = ex.Config(scene="paper")
+  need = ex.push_need(cfg, int(rng.integers(1000)), jax.random.key(int(rng.integers(1 << 30))))
+  assert need["grasps"] and not any(need["grasps"])
+  on_box = lambda p: abs(p["point"][0] - sc.BOX_CENTER_X) < 0.02
+  forward = [p for p in need["pushes"] if on_box(p) and np.cos(p["angle"]) > 0.99]
+  assert len(forward) == 1 and any(forward[0]["grasps"]), need["pushes"]
+  sideways = [p for p in need["pushes"] if abs(np.cos(p["angle"])) < 0.1]
+  assert len(sideways) == 4 and not any(any(p["grasps"]) for p in sideways), need["pushes"]

@@ -1,0 +1,39 @@
+"""scripts/push_need.py: the summary of what pushes can do, against counts made start by start."""
+
+import importlib.util
+import pathlib
+import sys
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SPEC = importlib.util.spec_from_file_location("push_need", ROOT / "scripts" / "push_need.py")
+push_need = importlib.util.module_from_spec(SPEC)
+sys.modules["push_need"] = push_need  # dataclasses look their module up
+SPEC.loader.exec_module(push_need)
+
+
+def _random_run(rng):
+  grasps = list(rng.integers(0, 2, rng.integers(0, 5)) * (rng.random() < 0.5))
+  pushes = []
+  for _ in range(rng.integers(0, 6)):
+    left = bool(rng.random() < 0.3)
+    pushes.append(dict(point=[0.5, 0.0, 0.06], angle=0.0, left=left,
+                       grasps=[] if left else list(rng.integers(0, 2, rng.integers(0, 5)))))
+  return dict(grasps=[float(g) for g in grasps], pushes=pushes)
+
+
+def test_summary_counts_the_starts_that_need_a_push(rng):
+  runs = [_random_run(rng) for _ in range(int(rng.integers(5, 30)))]
+  summary = push_need.summarize(runs)
+  some, need, best = 0, 0, []
+  for r in runs:
+    direct = sum(r["grasps"]) > 0
+    after = [sum(p["grasps"]) / len(p["grasps"]) for p in r["pushes"] if not p["left"] and p["grasps"]]
+    some += direct
+    need += (not direct) and any(a > 0 for a in after)
+    best.append(max(after, default=0.0))
+  assert summary["starts"] == len(runs)
+  assert summary["some_grasp"] == some
+  assert summary["need_a_push"] == need
+  np.testing.assert_allclose(summary["best_after_push"], np.mean(best))
