@@ -8,7 +8,7 @@ scene, perception, actions and the experiment around the `kernel_rl` learner.
 
     clutter.run_experiment(clutter.Config(steps=100), "runs/clutter")   # §8, both learners
 
-Modules, one per stage: `scene` (MuJoCo scenes: the paper's, random piles), `primitives` (guarded
+Modules, one per stage: `scene` (MuJoCo scenes: the paper's, its random family, random piles), `primitives` (guarded
 top-down grasp and push), `segmentation` (§3, jitted array stages), `features` (§4 elevation
 grids), `perception` (camera -> point cloud -> segmentation, ARI), `actions` (candidate sampling),
 `experiment` (the §8 loop, resumable), `report` (Figs. 6-8 and the summary).
@@ -19,8 +19,8 @@ from clutter.actions import candidates
 from clutter.experiment import Config, run as run_experiment, run_repetition
 from clutter.perception import CAMERA, World, object_ari
 from clutter.primitives import Executor, Grasp, Push
-from clutter.scene import (ClutterScene, Shape, build, left_corridor, paper_scene, random_pile,
-                           wall_groups)
+from clutter.scene import (ClutterScene, Shape, build, corridor_scene, left_corridor, paper_scene,
+                           random_corridor, random_pile, wall_groups)
 from clutter.segmentation import Segmentation, adjusted_rand_index, segment
 
 __all__ = [
@@ -37,12 +37,14 @@ __all__ = [
     "adjusted_rand_index",
     "build",
     "candidates",
+    "corridor_scene",
     "features",
     "left_corridor",
     "object_ari",
     "paper_scene",
     "perception",
     "primitives",
+    "random_corridor",
     "random_pile",
     "report",
     "run_experiment",

@@ -12,6 +12,11 @@ Scenes (`Config.scene`):
            object has left when it is out of the corridor (`scene.left_corridor`); actions only on
            objects taller than the walls (`scene.MIN_OBJECT_HEIGHT`), and a scene with no such
            object left (the box tipped onto its lowest side) is reset too.
+  "corridor"  the paper scene's family (`scene.random_corridor`): two objects, each a box or a pipe
+           of random size and mass, in random order, drawn per repetition, in the paper's corridor;
+           otherwise as "paper" (reset to the repetition's layout, `scene.left_corridor`,
+           `scene.MIN_OBJECT_HEIGHT`). Every candidate grasp fails until a push frees one
+           (`push_need`), as in the paper's scene; random piles do not need pushes.
   "pile"   `pile_objects` random objects (`scene.random_pile`, drawn per repetition), re-piled at
            new random poses at every reset (`scene.redrop`; objects that keep rolling out of view
            are put back by hand, `scene.place_back`); an object has left when it is out of
@@ -37,7 +42,8 @@ from clutter.perception import World, object_ari
 from clutter.primitives import Grasp
 from atomicio import write_json, write_npz
 
-SCENES = ("paper", "pile")
+SCENES = ("paper", "corridor", "pile")
+CORRIDORS = ("paper", "corridor")  # scenes in the paper's corridor of walls
 # The pile is dropped under the camera (perception.CAMERA looks at x = 0.56 m), within +-6 cm.
 PILE_CENTER, PILE_SPREAD = (0.56, 0.0), 0.06
 
@@ -55,7 +61,8 @@ class Config:
   gamma: float = 0.5
   """Discount (0.5 in the paper)."""
   scene: str = "paper"
-  """"paper" (the box and pipe of §8) or "pile" (random objects, re-piled at every reset)."""
+  """"paper" (the box and pipe of §8), "corridor" (random boxes and pipes in its corridor, one
+  layout per repetition) or "pile" (random objects, re-piled at every reset)."""
   pile_objects: int = 4
   """Objects of a "pile" scene."""
   pile_sizes: tuple[float, float] = (0.018, 0.035)
@@ -104,9 +111,11 @@ class _Setting:
 
   def __init__(self, cfg: Config, rep: int):
     self.cfg, self.rep = cfg, rep
-    self.min_height = sc.MIN_OBJECT_HEIGHT if cfg.scene == "paper" else act.MIN_HEIGHT
+    self.min_height = sc.MIN_OBJECT_HEIGHT if cfg.scene in CORRIDORS else act.MIN_HEIGHT
     if cfg.scene == "paper":
       self.world = World()
+    elif cfg.scene == "corridor":
+      self.world = World(sc.random_corridor(np.random.default_rng([7, rep])))
     else:
       rng = np.random.default_rng([7, rep])
       scene, qpos = sc.random_pile(rng, cfg.pile_objects, center=PILE_CENTER, spread=PILE_SPREAD,
@@ -117,7 +126,7 @@ class _Setting:
   def _left_objects(self) -> np.ndarray:
     """[n] bool: the objects on the table that have left the scene's area."""
     positions = self.world.exec.object_positions()
-    out = (sc.left_corridor(positions) if self.cfg.scene == "paper"
+    out = (sc.left_corridor(positions) if self.cfg.scene in CORRIDORS
            else sc.left_workspace(positions, PILE_CENTER))
     return out & ~self.world.exec.removed
 
@@ -157,7 +166,7 @@ class _Setting:
 
   def reset(self, t: int) -> None:
     """The experimenter sets the scene up again after step t."""
-    if self.cfg.scene == "paper":
+    if self.cfg.scene in CORRIDORS:
       self.world.exec.reset()
     else:
       rng = np.random.default_rng([8, self.rep, t])

@@ -9,9 +9,10 @@ import numpy as np
 import kernel_rl as kr
 
 # Fig. 8's "grasps the robot could have succeeded so far": in the paper's scene the best cycle is
-# push the box, grasp the pipe, grasp the box; in a pile, at most one grasp per step (an upper
+# push the box, grasp the pipe, grasp the box (in the random corridors, one push and two grasps
+# likewise); in a pile, at most one grasp per step (an upper
 # bound: it takes every object to be graspable as it lies).
-OPTIMAL_CYCLE = {"paper": (0.0, 1.0, 1.0), "pile": (1.0,)}
+OPTIMAL_CYCLE = {"paper": (0.0, 1.0, 1.0), "corridor": (0.0, 1.0, 1.0), "pile": (1.0,)}
 
 
 def empirical_values(rewards, types, left, gamma):

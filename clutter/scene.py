@@ -137,23 +137,66 @@ CORRIDOR_END_X = 0.76
 
 def paper_scene(timestep: float | None = None) -> ClutterScene:
   """The box and the heavy pipe of Boularias §8 among fixed walls (see the comment above)."""
-  bx = BOX_CENTER_X
-  pipe_x = bx + 0.025 + PIPE_RADIUS
-  box = Shape("box", (0.025, HALF_WIDTH, 0.03), (bx, 0.0, 0.03), mass=0.4, rgba=panda.RED)
+  box = Shape("box", (0.025, HALF_WIDTH, 0.03), (0.0, 0.0, 0.0), mass=0.4, rgba=panda.RED)
   # A cylinder's axis is its local z; rotate it onto y.
-  pipe = Shape("cylinder", (PIPE_RADIUS, HALF_WIDTH), (pipe_x, 0.0, PIPE_RADIUS),
-               quat=(0.7071068, 0.7071068, 0.0, 0.0), mass=1.5, rgba=(0.6, 0.6, 0.65, 1.0),
-               friction=(1.0, 0.005, 0.002))
+  pipe = Shape("cylinder", (PIPE_RADIUS, HALF_WIDTH), (0.0, 0.0, 0.0), quat=_ALONG_Y, mass=1.5,
+               rgba=(0.6, 0.6, 0.65, 1.0), friction=_PIPE_FRICTION)
+  return corridor_scene((box, pipe), timestep)
+
+
+_ALONG_Y = (0.7071068, 0.7071068, 0.0, 0.0)  # a cylinder's axis (local z) turned onto y
+_PIPE_FRICTION = (1.0, 0.005, 0.002)  # rolling friction: a pushed pipe rolls to a stop
+
+
+def corridor_scene(objects: tuple[Shape, ...], timestep: float | None = None) -> ClutterScene:
+  """`objects` (boxes with their x half extent first, or cylinders along y; half widths along y
+  at most HALF_WIDTH) in a row along +x, touching, the first one's back face where the paper
+  scene's box has it (BACK_GAP in front of the back wall), each resting on the table, in the
+  paper scene's corridor of fixed walls."""
+  x = BOX_CENTER_X - 0.025
+  placed = []
+  for o in objects:
+    depth, height = (o.size[0], o.size[2]) if o.kind == "box" else (o.size[0], o.size[0])
+    if o.size[1] > HALF_WIDTH + 1e-9:
+      raise ValueError(f"an object of the corridor is at most {HALF_WIDTH} m wide (half), got {o.size}")
+    placed.append(dataclasses.replace(o, pos=(x + depth, 0.0, height)))
+    x += 2 * depth
   h = WALL_HEIGHT / 2
   side_y = HALF_WIDTH + SIDE_GAP + 0.01
-  back_x = bx - 0.025 - BACK_GAP - 0.01
+  back_x = BOX_CENTER_X - 0.025 - BACK_GAP - 0.01
   side_x, side_half = (back_x - 0.01 + CORRIDOR_END_X) / 2, (CORRIDOR_END_X - back_x + 0.01) / 2
   walls = (
       Shape("box", (0.01, HALF_WIDTH, h), (back_x, 0.0, h), rgba=panda.GREEN),
       Shape("box", (side_half, 0.01, h), (side_x, -side_y, h), rgba=panda.GREEN),
       Shape("box", (side_half, 0.01, h), (side_x, side_y, h), rgba=panda.GREEN),
   )
-  return build((box, pipe), walls, timestep)
+  return build(tuple(placed), walls, timestep)
+
+
+# Ranges of `random_corridor`, around the paper scene's box (half extents 2.5 x 6 x 3 cm, 0.4 kg)
+# and pipe (radius 3 cm, half length 6 cm, 1.5 kg): every object wider than the hand opens (8 cm)
+# and taller than MIN_OBJECT_HEIGHT, so that, as in the paper's scene, each can be grasped only
+# across its depth, which the other blocks until one is pushed.
+CORRIDOR_RANGES = dict(box_depth=(0.02, 0.03), box_height=(0.028, 0.035), radius=(0.027, 0.033),
+                       half_width=(0.052, HALF_WIDTH), box_mass=(0.3, 0.5), pipe_mass=(1.2, 1.8))
+CORRIDOR_KINDS = (("box", "cylinder"), ("cylinder", "box"), ("cylinder", "cylinder"))  # back to front
+
+
+def random_corridor(rng: np.random.Generator, timestep: float | None = None) -> ClutterScene:
+  """The paper scene's family: two objects in its corridor, a box and a pipe (a lying cylinder) in
+  either order or two pipes, of random size and mass (`CORRIDOR_RANGES`; `corridor_scene`). Two
+  boxes are left out: they slide together under every push, and no grasp ever comes free."""
+  r = lambda name: float(rng.uniform(*CORRIDOR_RANGES[name]))
+  objects = []
+  for kind in CORRIDOR_KINDS[rng.integers(len(CORRIDOR_KINDS))]:
+    rgba = tuple(float(c) for c in rng.uniform(0.2, 1.0, 3)) + (1.0,)
+    if kind == "box":
+      objects.append(Shape("box", (r("box_depth"), r("half_width"), r("box_height")), (0.0, 0.0, 0.0),
+                           mass=r("box_mass"), rgba=rgba))
+    else:
+      objects.append(Shape("cylinder", (r("radius"), r("half_width")), (0.0, 0.0, 0.0),
+                           quat=_ALONG_Y, mass=r("pipe_mass"), rgba=rgba, friction=_PIPE_FRICTION))
+  return corridor_scene(tuple(objects), timestep)
 
 
 def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:

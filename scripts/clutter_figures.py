@@ -27,6 +27,8 @@ from atomicio import write_json, write_npz
 class Args:
   paper: tuple[str, ...] = ()
   """Run folders of the paper's scene (or a `logs_paper.npz` this script wrote)."""
+  corridor: tuple[str, ...] = ()
+  """Run folders of random corridors, --scene corridor (or a `logs_corridor.npz` this script wrote)."""
   pile: tuple[str, ...] = ()
   """Run folders of random piles, --scene pile (or a `logs_pile.npz` this script wrote)."""
   figure: str = "docs/clutter_fig7_fig8.png"
@@ -38,7 +40,7 @@ class Args:
 def main(argv=None) -> None:
   args = tyro.cli(Args, args=argv, description=__doc__.splitlines()[0])
   scenes = {}
-  for scene, folders in (("paper", args.paper), ("pile", args.pile)):
+  for scene, folders in (("paper", args.paper), ("corridor", args.corridor), ("pile", args.pile)):
     logs: dict[str, list] = {}
     for folder in folders:
       for learner, runs in report.load_logs(folder).items():
@@ -49,7 +51,7 @@ def main(argv=None) -> None:
     if logs:
       scenes[scene] = logs
   if not scenes:
-    raise SystemExit("no runs: give --paper and/or --pile folders")
+    raise SystemExit("no runs: give --paper, --corridor and/or --pile folders")
   os.makedirs(args.results, exist_ok=True)
   summary = {}
   for scene, logs in scenes.items():
@@ -65,7 +67,7 @@ def main(argv=None) -> None:
   write_json(os.path.join(args.results, "summary.json"), summary)
   for scene, per_learner in summary.items():
     for learner, s in per_learner.items():
-      print(f"{scene:5} {learner:16} cleared {s['cleared_within_100']}/{s['repetitions']}  "
+      print(f"{scene:8} {learner:16} cleared {s['cleared_within_100']}/{s['repetitions']}  "
             f"reward {s['total_reward_stats']['mean']:.1f} +- {s['total_reward_stats']['std']:.1f}  "
             f"fig7 mean {s['fig7_mean']['mean']:.3f} +- {s['fig7_mean']['std']:.3f}  "
             f"fig8 last {s['fig8_last']['mean']:.3f} +- {s['fig8_last']['std']:.3f}")

@@ -25,7 +25,7 @@ import mjx_envs
 @dataclasses.dataclass(frozen=True)
 class Args:
   scene: str = "pile"
-  """"paper" or "pile", as `clear_clutter.py --scene`."""
+  """"paper", "corridor" or "pile", as `clear_clutter.py --scene`."""
   repetitions: int = 10
   """Repetitions 0 .. n-1: the first scene of each, as the experiment draws it."""
   out: str = ""
