@@ -94,8 +94,10 @@ class Config:
 # cold: the step was the first of its process, so its decision_s includes the compilations.
 # decision_s: perception + candidates + decision; learn_s: the agent's decision + re-tuning alone.
 # left_corridor: an object left the scene's area (the corridor, or the pile's view).
+# moved: how far [m] the action moved the object it moved most (of those on the table before it;
+# a push that moves nothing had its pusher's descent blocked).
 LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "left_corridor",
-            "num_candidates", "cold", "learn_s")
+            "num_candidates", "cold", "learn_s", "moved")
 # What the decision was made from (Boularias §5-7), for the diagnosis in docs/kernel_rl.md:
 # eps [2] in use; q_best_grasp / q_best_push: the largest Q of a candidate of that type (NaN if
 # none); bonus: the UCB bonus of the chosen action (inf: completely new); new_grasps / new_pushes:
@@ -240,12 +242,15 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
     choose_s = time.perf_counter() - tic_learn
     decision_s = time.perf_counter() - tic
     a = actions[k]
+    before, on_table = world.exec.object_positions(), world.exec.on_table()
     reward = 0.0 if a is None else (world.exec.grasp(a) if isinstance(a, Grasp)
                                     else world.exec.push(a))
+    moved = float(np.max(np.linalg.norm(world.exec.object_positions() - before, axis=1)[on_table],
+                         initial=0.0))
     cleared, left = setting.after_action(t, stuck)
     for name, value in zip(keys, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                   decision_s, object_ari(seg_ids, seg.labels, world.scene),
-                                  cleared, left, len(actions), t == first, np.nan)
+                                  cleared, left, len(actions), t == first, np.nan, moved)
                            + _diagnostics(agent, eps, types, k, width)):
       log[name].append(value)
     states.append(world.exec.state())

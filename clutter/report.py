@@ -47,21 +47,28 @@ def curves(rewards, scene: str):
   return window, (optimal - np.cumsum(rewards)) / t
 
 
+NULL_PUSH = 0.005  # [m] a push that moved no object farther moved nothing (`push_breakdown`)
+
+
 def push_breakdown(run) -> dict | None:
   """Why one repetition pushed: its pushes, those that were completely new (UCB bonus inf, so
   chosen at random among the new candidates, §6), those new ones taken while a grasp had Q >= 0.9,
-  and the rest (chosen by Q + bonus) with the count whose push Q beat the best grasp's. None for
-  logs without the per-decision diagnostics."""
+  and the rest (chosen by Q + bonus) with the count whose push Q beat the best grasp's; with the
+  `moved` log, `null`: the pushes that moved no object more than NULL_PUSH. None for logs without
+  the per-decision diagnostics."""
   if "bonus" not in run:
     return None
   push = np.asarray(run["type"]) == kr.PUSH
   new = ~np.isfinite(np.asarray(run["bonus"], float))
   q_grasp = np.nan_to_num(np.asarray(run["q_best_grasp"], float), nan=-np.inf)
   q_push = np.nan_to_num(np.asarray(run["q_best_push"], float), nan=-np.inf)
-  return dict(pushes=int(push.sum()), new=int((push & new).sum()),
-              new_beside_sure_grasp=int((push & new & (q_grasp >= 0.9)).sum()),
-              by_value=int((push & ~new).sum()),
-              by_value_above_grasp=int((push & ~new & (q_push > q_grasp)).sum()))
+  out = dict(pushes=int(push.sum()), new=int((push & new).sum()),
+             new_beside_sure_grasp=int((push & new & (q_grasp >= 0.9)).sum()),
+             by_value=int((push & ~new).sum()),
+             by_value_above_grasp=int((push & ~new & (q_push > q_grasp)).sum()))
+  if "moved" in run and np.all(np.isfinite(np.asarray(run["moved"], float))):
+    out["null"] = int((push & (np.asarray(run["moved"], float) <= NULL_PUSH)).sum())
+  return out
 
 
 def _mean_std(x) -> dict:

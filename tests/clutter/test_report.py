@@ -65,3 +65,16 @@ def test_push_breakdown_counts_why_each_push_was_chosen(rng, tmp_path):
   assert set(back) == set(run)
   for key, value in run.items():
     np.testing.assert_array_equal(back[key], value)  # NaNs compare equal here
+
+
+def test_push_breakdown_counts_the_null_pushes(rng):
+  """With the per-step `moved` log, the pushes that moved no object more than 5 mm."""
+  steps = int(rng.integers(20, 60))
+  run = _log(rng, steps)
+  run.update(bonus=rng.random(steps), q_best_grasp=rng.random(steps), q_best_push=rng.random(steps),
+             moved=np.where(rng.random(steps) < 0.5, rng.uniform(0, 0.004, steps),
+                            rng.uniform(0.006, 0.2, steps)))
+  want = sum(1 for t, m in zip(run["type"], run["moved"]) if t == kr.PUSH and m < 0.005)
+  assert report.push_breakdown(run)["null"] == want
+  run["moved"][0] = np.nan  # a log resumed from before `moved` existed: not counted
+  assert "null" not in report.push_breakdown(run)
