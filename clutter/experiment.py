@@ -277,7 +277,10 @@ def push_need(cfg: Config, rep: int, key) -> dict:
   grasp earns 0.5, a sure grasp 1).
 
   Returns dict(grasps=[n_g] 0/1 successes, pushes=[n_p] dicts (point, angle: the push's; left: an
-  object left the scene's area; grasps: the successes after it, empty if it left)).
+  object left the scene's area; descended: its guarded descent reached the pushing height
+  (`Executor.push_descended`; if not, the push was abandoned, after what the fingers landed on may
+  have moved); moved: how far [m] it moved the object it moved most; grasps: the successes after
+  it, empty if it left)).
   """
   setting = _Setting(cfg, rep)
   ex = setting.world.exec
@@ -300,9 +303,12 @@ def push_need(cfg: Config, rep: int, key) -> dict:
   after = []
   for i, a in enumerate(pushes):
     ex.set_state(start)
+    before = ex.object_positions()
     ex.push(a)
+    moved = float(np.max(np.linalg.norm(ex.object_positions() - before, axis=1)))
     left = setting.left()
     after.append(dict(point=[float(v) for v in a.point], angle=float(a.angle), left=left,
+                      descended=bool(ex.push_descended), moved=moved,
                       grasps=[] if left else all_grasps(i + 1)[0]))
   ex.set_state(start)
   return dict(grasps=grasps, pushes=after)

@@ -14,8 +14,9 @@ the time spent moving are outside the experiment).
     more than 1 cm above that depth the grasp is abandoned, else close and lift 15 cm. Reward 1 iff an
     object rose by more than 8 cm; a lifted object is then removed (parked off the table).
   push: fingers closed, above the point behind the object (opposite the pushing direction),
-    guarded descent to half the object's height; if blocked, the push is abandoned. Otherwise the
-    hand moves `PUSH_DISTANCE` along the support surface. Reward 0.
+    guarded descent to half the object's height; if blocked, the push is abandoned
+    (`Executor.push_descended` is False; the fingers may have moved what they landed on).
+    Otherwise the hand moves `PUSH_DISTANCE` along the support surface. Reward 0.
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ class Executor:
     self.controller = scripted.CartesianController(self.model, max_speed=max_speed)
     self.sensors = panda.SensorIndex(self.model)
     self.removed = np.zeros(len(scene.objects), bool)
+    self.push_descended = False  # the last push's guarded descent reached its height
 
   # -- state -----------------------------------------------------------------------------------
 
@@ -180,7 +182,9 @@ class Executor:
     height = float(np.clip(top / 2, 0.012, 0.03))
     start = np.array([x, y, 0.0]) - u * (p.reach + PAD_HALF_DEPTH + 0.006)
     self._move(start + [0, 0, top + 0.08], p.angle, 0.0, 60, tol=0.01)
-    if self._move(start + [0, 0, height], p.angle, 0.0, 60, tol=0.006, guarded=True):
+    self.push_descended = self._move(start + [0, 0, height], p.angle, 0.0, 60, tol=0.006,
+                                     guarded=True)
+    if self.push_descended:
       self.controller.max_speed, speed = 0.2, self.controller.max_speed
       self._move(start + u * PUSH_DISTANCE + [0, 0, height], p.angle, 0.0, 40, tol=0.005)
       self.controller.max_speed = speed

@@ -47,3 +47,7 @@ def test_push_need_of_the_paper_scene_is_a_push_along_the_corridor(rng):
   assert len(forward) == 1 and any(forward[0]["grasps"]), need["pushes"]
   sideways = [p for p in need["pushes"] if abs(np.cos(p["angle"])) < 0.1]
   assert len(sideways) == 4 and not any(any(p["grasps"]) for p in sideways), need["pushes"]
+  # A sideways push starts inside a wall: its guarded descent is blocked. A push whose descent
+  # reached the pushing height drives its object (the primitive then moves the hand 10 cm).
+  assert not any(p["descended"] for p in sideways), need["pushes"]
+  assert all(p["moved"] > 0.02 for p in need["pushes"] if p["descended"]), need["pushes"]

@@ -19,6 +19,7 @@ def _random_run(rng):
   for _ in range(rng.integers(0, 6)):
     left = bool(rng.random() < 0.3)
     pushes.append(dict(point=[0.5, 0.0, 0.06], angle=0.0, left=left,
+                       descended=bool(rng.random() < 0.4), moved=float(rng.random() * 0.1),
                        grasps=[] if left else list(rng.integers(0, 2, rng.integers(0, 5)))))
   return dict(grasps=[float(g) for g in grasps], pushes=pushes)
 
@@ -26,14 +27,21 @@ def _random_run(rng):
 def test_summary_counts_the_starts_that_need_a_push(rng):
   runs = [_random_run(rng) for _ in range(int(rng.integers(5, 30)))]
   summary = push_need.summarize(runs)
-  some, need, best = 0, 0, []
+  some, need, by_descent, freeing, freeing_descended, best = 0, 0, 0, 0, 0, []
   for r in runs:
     direct = sum(r["grasps"]) > 0
     after = [sum(p["grasps"]) / len(p["grasps"]) for p in r["pushes"] if not p["left"] and p["grasps"]]
+    frees = [p for p in r["pushes"] if not p["left"] and sum(p["grasps"]) > 0]
     some += direct
     need += (not direct) and any(a > 0 for a in after)
+    by_descent += (not direct) and any(p["descended"] for p in frees)
+    freeing += len(frees)
+    freeing_descended += sum(1 for p in frees if p["descended"])
     best.append(max(after, default=0.0))
   assert summary["starts"] == len(runs)
   assert summary["some_grasp"] == some
   assert summary["need_a_push"] == need
+  assert summary["freed_by_a_descent"] == by_descent
+  assert (summary["freeing"], summary["freeing_descended"]) == (freeing, freeing_descended)
+  assert summary["pushes_descended"] == sum(p["descended"] for r in runs for p in r["pushes"])
   np.testing.assert_allclose(summary["best_after_push"], np.mean(best))
