@@ -175,6 +175,13 @@ class _Setting:
       self._pile_up(sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD), rng)
 
 
+def _moved(executor, before, on_table) -> float:
+  """How far [m] the last action moved the object it moved most, of those `on_table` before it
+  (at `before`); 0 if none was."""
+  return float(np.max(np.linalg.norm(executor.object_positions() - before, axis=1)[on_table],
+                      initial=0.0))
+
+
 def _diagnostics(agent: kr.KernelRLAgent, eps, types, k: int, width: int) -> tuple:
   d = agent.last_decision
   q, scores, counts = (np.asarray(x)[: len(types)] for x in (d.q, d.scores, d.counts))
@@ -245,8 +252,7 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
     before, on_table = world.exec.object_positions(), world.exec.on_table()
     reward = 0.0 if a is None else (world.exec.grasp(a) if isinstance(a, Grasp)
                                     else world.exec.push(a))
-    moved = float(np.max(np.linalg.norm(world.exec.object_positions() - before, axis=1)[on_table],
-                         initial=0.0))
+    moved = _moved(world.exec, before, on_table)
     cleared, left = setting.after_action(t, stuck)
     for name, value in zip(keys, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                   decision_s, object_ari(seg_ids, seg.labels, world.scene),
@@ -303,9 +309,9 @@ def push_need(cfg: Config, rep: int, key) -> dict:
   after = []
   for i, a in enumerate(pushes):
     ex.set_state(start)
-    before = ex.object_positions()
+    before, on_table = ex.object_positions(), ex.on_table()
     ex.push(a)
-    moved = float(np.max(np.linalg.norm(ex.object_positions() - before, axis=1)))
+    moved = _moved(ex, before, on_table)
     left = setting.left()
     after.append(dict(point=[float(v) for v in a.point], angle=float(a.angle), left=left,
                       descended=bool(ex.push_descended), moved=moved,

@@ -66,8 +66,9 @@ def push_breakdown(run) -> dict | None:
              new_beside_sure_grasp=int((push & new & (q_grasp >= 0.9)).sum()),
              by_value=int((push & ~new).sum()),
              by_value_above_grasp=int((push & ~new & (q_push > q_grasp)).sum()))
-  if "moved" in run and np.all(np.isfinite(np.asarray(run["moved"], float))):
-    out["null"] = int((push & (np.asarray(run["moved"], float) <= NULL_PUSH)).sum())
+  moved = np.asarray(run.get("moved", np.nan), float)
+  if moved.ndim and np.all(np.isfinite(moved)):
+    out["null"] = int((push & (moved <= NULL_PUSH)).sum())
   return out
 
 
