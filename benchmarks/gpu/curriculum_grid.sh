@@ -4,5 +4,5 @@
 source benchmarks/gpu/setup.sh
 timeout ${LIMIT:-280} python3 scripts/curriculum.py --tasks ${TASKS:-grasp_extraction} \
   --total-steps 1000000 --train-seconds ${TRAIN:-150} --num-envs 128 --updates-per-chunk 2 --eval-episodes 256 \
-  --task-options '{"attach": true}' --out /tmp/runs --results $R/results 2>&1 | grep -v warp
+  --task-options '{"attach": true}' --out $RUNS --results $R/results 2>&1 | grep -v warp
 pack

@@ -3,7 +3,7 @@
 # program per task; on MJX-JAX the next task compiles while this one trains) of each task in $TASKS on warp, 256
 # envs per run, `attach` on. Formation A starts from grasp_extraction's CPU policy (results/cpu/issue19/
 # source, as its CPU rows in docs/results.md); B, random and isolation from scratch, where B learns and from
-# that policy does not (docs/tasks.md). Falls back to MJX-JAX if warp fails.
+# that policy does not (docs/tasks.md). MJX-JAX where warp is not staged (the first two calls of a lease).
 #   TASKS="extraction_distractors_b" TRAIN=330 LIMIT=585 bash benchmarks/gpu/grid19.sh
 # One task per call: on warp curriculum.py compiles the tasks in turn (a compile beside a CUDA graph
 # capture broke one), so a second task in the call would not overlap; A's grid took 258 s on an H200.
@@ -21,12 +21,14 @@ esac
 grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
     --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --updates-per-chunk 2 \
-    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out /tmp/runs/$1 \
-    --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"" | tail -40
+    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out $RUNS/$1 \
+    --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"\|iterations limit\|To disable the print" | tail -40
   return ${PIPESTATUS[0]}
 }
 autopack 30
-python3 -c "import warp" 2>/dev/null && { grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"; }
-left=$(( ${LIMIT:-570} - SECONDS ))
-ls $R/results 2>/dev/null | grep -q json || { [ $left -gt 120 ] && { echo "no warp row: MJX-JAX"; grid mjx $left; }; }
+if python3 -c "import warp" 2>/dev/null; then
+  grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"  # no fallback: its partial rows were never grid rows
+else
+  echo "no warp: MJX-JAX"; grid mjx $(( ${LIMIT:-570} - SECONDS ))
+fi
 stop_autopack; pack

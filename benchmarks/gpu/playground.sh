@@ -8,5 +8,5 @@ timeout 200 python3 benchmarks/env_throughput.py --tasks reach_random_cube,extra
 pack
 [ -n "$GRID_TASKS" ] && timeout ${GRID_LIMIT:-330} python3 scripts/curriculum.py --tasks ${GRID_TASKS:-extraction_distractors_a extraction_distractors_b} \
   --total-steps ${GRID_STEPS:-2000000} --train-seconds ${GRID_TRAIN:-110} --num-envs 256 --updates-per-chunk 2 \
-  --eval-episodes 256 --task-options '{"backend": "warp", "attach": true}' --out /tmp/runs --results $R/results 2>&1 | tail -12
+  --eval-episodes 256 --task-options '{"backend": "warp", "attach": true}' --out $RUNS --results $R/results 2>&1 | tail -12
 pack

@@ -1,0 +1,51 @@
+"""benchmarks/gpu/: what one device call leaves behind must not break the next call of the lease.
+
+The device machine keeps /tmp between the calls of a lease. A run folder that holds a run refuses a
+second one (ppo.run_dir), so two calls that trained the same task into one fixed folder failed at the
+second call's start (seen on an H200: the second object_isolation grid of a lease).
+"""
+
+import glob
+import os
+import shutil
+import subprocess
+import tarfile
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+GPU = os.path.join(ROOT, "benchmarks", "gpu")
+
+
+def _call(workdir, gpu_tmp, out, task):
+  """One device call, as far as setup.sh goes: stage (nothing here), then a run under $RUNS."""
+  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; mkdir -p $RUNS/{task}; " \
+           f"echo '{{}}' > $RUNS/{task}/config.json; echo x > $RUNS/{task}/checkpoint.msgpack; pack; echo $RUNS"
+  env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out))
+  proc = subprocess.run(["bash", "-c", script], cwd=workdir, env=env, capture_output=True, text=True,
+                        timeout=120, check=True)
+  return proc.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="the device calls are bash scripts")
+def test_each_call_runs_in_its_own_folder_and_packs_only_its_runs(tmp_path):
+  work = tmp_path / "tree"
+  (work / "benchmarks" / "gpu").mkdir(parents=True)
+  shutil.copy(os.path.join(GPU, "setup.sh"), work / "benchmarks" / "gpu")
+  gpu_tmp = tmp_path / "machine_tmp"
+  outs = [tmp_path / "out1", tmp_path / "out2"]
+  for out in outs:
+    out.mkdir()
+  runs = [_call(work, gpu_tmp, outs[0], "object_isolation"), _call(work, gpu_tmp, outs[1], "object_isolation")]
+  assert runs[0] != runs[1] and all(r.startswith(str(gpu_tmp / "runs")) for r in runs)
+  for out in outs:  # each call's results hold its own run's small files, never a checkpoint
+    with tarfile.open(out / "results.tgz") as tgz:
+      inner = tgz.extractfile("r/runs.tar")
+      with tarfile.open(fileobj=inner) as tar:
+        assert sorted(tar.getnames()) == ["./object_isolation/config.json"]
+
+
+def test_no_device_script_trains_into_a_fixed_folder():
+  for path in glob.glob(os.path.join(GPU, "*.sh")):
+    text = open(path, encoding="utf-8").read()
+    assert "--out /tmp/" not in text, f"{os.path.basename(path)}: --out must be under this call's $RUNS"
