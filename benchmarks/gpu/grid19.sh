@@ -7,8 +7,9 @@
 #   TASKS="extraction_distractors_b" TRAIN=330 LIMIT=585 bash benchmarks/gpu/grid19.sh
 # One task per call: on warp curriculum.py compiles the tasks in turn (a compile beside a CUDA graph
 # capture broke one), so a second task in the call would not overlap; A's grid took 258 s on an H200.
-# MB: minibatches per PPO epoch; 8 halves the 128-env CPU rows' gradient steps at 256 envs, and B found its
-# grasp only at the 2 M budget's end on the CPU, where 16 restored them (docs/results.md): MB=16 for the next grids.
+# MB: minibatches per PPO epoch (default 16); 8 halves the 128-env CPU rows' gradient steps at 256 envs, and
+# with 8 two seeds of three of each grasp-area task never found the grasp; MB=8 reproduces those grids.
+# STEPS: env steps per run (default 2 M, the thesis's budget).
 # EXTRA adds curriculum.py options (isolation: EXTRA="--log-std-init -1", as its CPU rows).
 # TRAIN counts training only: setup and the first compile took ~150 s on MJX-JAX (slide, H100), and the
 # evaluation comes after training, so keep TRAIN <= LIMIT - 200 (TRAIN=170 LIMIT=280 was cut before it).
@@ -22,7 +23,7 @@ case " $TASKS " in  # --init-from may name only tasks of --tasks
 esac
 grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
-    --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --num-minibatches ${MB:-8} --updates-per-chunk 2 \
+    --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --num-minibatches ${MB:-16} --updates-per-chunk 2 \
     --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out $RUNS/$1 \
     --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"\|iterations limit\|To disable the print" | tail -40
   return ${PIPESTATUS[0]}
