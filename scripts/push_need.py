@@ -15,19 +15,21 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+from typing import Annotated
+
 import jax
 import numpy as np
 import tyro
 
+import clutter
 import mjx_envs
 
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-  scene: str = "pile"
-  """"paper", "corridor" or "pile", as `clear_clutter.py --scene`."""
-  repetitions: int = 10
-  """Repetitions 0 .. n-1: the first scene of each, as the experiment draws it."""
+  experiment: Annotated[clutter.Config, tyro.conf.OmitArgPrefixes] = clutter.Config(scene="pile")
+  """The experiment's settings, as `clear_clutter.py`'s (--scene, --repetitions: the first scene of
+  repetitions 0 .. n-1, as the experiment draws it; --pile-objects, ...)."""
   out: str = ""
   """JSON file for the per-repetition results and the summary (none if empty)."""
 
@@ -64,22 +66,21 @@ def summarize(runs: list[dict]) -> dict:
 def main(argv=None) -> None:
   args = tyro.cli(Args, args=argv, description=__doc__.splitlines()[0])
   mjx_envs.configure_cpu()  # before the first JAX computation
-  import clutter  # pylint: disable=import-outside-toplevel
   from atomicio import write_json  # pylint: disable=import-outside-toplevel
-  try:
-    cfg = clutter.Config(scene=args.scene, repetitions=args.repetitions)
-  except ValueError as e:
-    sys.exit(str(e))
+  cfg = args.experiment
   runs = []
-  for rep in range(args.repetitions):
-    runs.append(clutter.experiment.push_need(cfg, rep, jax.random.key(rep)))
+  for rep in range(cfg.repetitions):
+    try:  # a scene the settings cannot build (a pile with no room left for its objects) says why
+      runs.append(clutter.experiment.push_need(cfg, rep, jax.random.key(rep)))
+    except ValueError as e:
+      sys.exit(f"repetition {rep}: {e}")
     row = summarize(runs[-1:])["per_start"][0]
-    print(f"{args.scene} rep {rep}: grasps {row['grasp_success']:.2f} of {row['grasps']} succeed; "
+    print(f"{cfg.scene} rep {rep}: grasps {row['grasp_success']:.2f} of {row['grasps']} succeed; "
           f"{row['pushes']} pushes ({row['pushes_left']} leave, {row['pushes_descended']} descend), "
           f"{row['freeing']} free a grasp ({row['freeing_descended']} of them descended), best "
           f"grasp success after one {row['best_after_push']:.2f}", flush=True)
   summary = summarize(runs)
-  print(f"{args.scene}: a grasp succeeds from the start in {summary['some_grasp']} of "
+  print(f"{cfg.scene}: a grasp succeeds from the start in {summary['some_grasp']} of "
         f"{summary['starts']}; a push is needed (and enough) in {summary['need_a_push']}, a push "
         f"that descended frees one in {summary['freed_by_a_descent']}; {summary['freeing']} of "
         f"{summary['pushes']} pushes free a grasp, {summary['freeing_descended']} of them descended")

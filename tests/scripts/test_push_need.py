@@ -45,3 +45,31 @@ def test_summary_counts_the_starts_that_need_a_push(rng):
   assert (summary["freeing"], summary["freeing_descended"]) == (freeing, freeing_descended)
   assert summary["pushes_descended"] == sum(p["descended"] for r in runs for p in r["pushes"])
   np.testing.assert_allclose(summary["best_after_push"], np.mean(best))
+
+
+def test_the_experiment_settings_are_clear_clutters(rng):
+  """push_need takes the experiment's settings as clear_clutter.py does (one declaration, in
+  `clutter.Config`): a pile of any size, and a bad value named by its field."""
+  import pytest  # pylint: disable=import-outside-toplevel
+  import tyro  # pylint: disable=import-outside-toplevel
+  n, reps = int(rng.integers(2, 9)), int(rng.integers(1, 20))
+  args = tyro.cli(push_need.Args, args=["--pile-objects", str(n), "--repetitions", str(reps)])
+  assert (args.experiment.scene, args.experiment.pile_objects, args.experiment.repetitions) == ("pile", n, reps)
+  with pytest.raises(SystemExit):
+    tyro.cli(push_need.Args, args=["--pile-objects", "0"])
+
+
+def test_a_scene_that_cannot_be_built_exits_with_its_reason(monkeypatch, rng):
+  """A pile too large for the workspace (`place_back` finds no room: 8 objects did) ends the script
+  with the repetition and the reason, not a traceback."""
+  import pytest  # pylint: disable=import-outside-toplevel
+  import clutter  # pylint: disable=import-outside-toplevel
+  bad = int(rng.integers(0, 3))
+  def fake(cfg, rep, key):
+    if rep == bad:
+      raise ValueError("no spot clear of the other objects")
+    return dict(grasps=[1.0], pushes=[])
+  monkeypatch.setattr(clutter.experiment, "push_need", fake)
+  with pytest.raises(SystemExit) as e:
+    push_need.main(["--repetitions", "3"])
+  assert str(e.value) == f"repetition {bad}: no spot clear of the other objects"
