@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-
 from typing import Annotated
 
 import jax

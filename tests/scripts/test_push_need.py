@@ -5,6 +5,10 @@ import pathlib
 import sys
 
 import numpy as np
+import pytest
+import tyro
+
+import clutter
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SPEC = importlib.util.spec_from_file_location("push_need", ROOT / "scripts" / "push_need.py")
@@ -50,8 +54,6 @@ def test_summary_counts_the_starts_that_need_a_push(rng):
 def test_the_experiment_settings_are_clear_clutters(rng):
   """push_need takes the experiment's settings as clear_clutter.py does (one declaration, in
   `clutter.Config`): a pile of any size, and a bad value named by its field."""
-  import pytest  # pylint: disable=import-outside-toplevel
-  import tyro  # pylint: disable=import-outside-toplevel
   n, reps = int(rng.integers(2, 9)), int(rng.integers(1, 20))
   args = tyro.cli(push_need.Args, args=["--pile-objects", str(n), "--repetitions", str(reps)])
   assert (args.experiment.scene, args.experiment.pile_objects, args.experiment.repetitions) == ("pile", n, reps)
@@ -62,8 +64,6 @@ def test_the_experiment_settings_are_clear_clutters(rng):
 def test_a_scene_that_cannot_be_built_exits_with_its_reason(monkeypatch, rng):
   """A pile too large for the workspace (`place_back` finds no room: 8 objects did) ends the script
   with the repetition and the reason, not a traceback."""
-  import pytest  # pylint: disable=import-outside-toplevel
-  import clutter  # pylint: disable=import-outside-toplevel
   bad = int(rng.integers(0, 3))
   def fake(cfg, rep, key):
     if rep == bad:
