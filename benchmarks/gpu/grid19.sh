@@ -11,10 +11,10 @@
 # with 8 two seeds of three of each grasp-area task never found the grasp; MB=8 reproduces those grids.
 # STEPS: env steps per run (default 2 M, the thesis's budget).
 # EXTRA adds curriculum.py options (isolation: EXTRA="--log-std-init -1", as its CPU rows).
+# TOPTS adds task options to the JSON (vision: TOPTS='"image_size": [36, 36]' EXTRA="--network cnn").
 # TRAIN counts training only: setup and the first compile took ~150 s on MJX-JAX (slide, H100), and the
 # evaluation comes after training, so keep TRAIN <= LIMIT - 200 (TRAIN=170 LIMIT=280 was cut before it).
 source benchmarks/gpu/setup.sh
-export WARP_CACHE_PATH=/tmp/warpcache
 SRC=results/cpu/issue19/source/grasp_extraction_policy.msgpack
 TASKS=${TASKS:-extraction_distractors_a extraction_distractors_b}
 case " $TASKS " in  # --init-from may name only tasks of --tasks
@@ -24,13 +24,14 @@ esac
 grid() {  # backend, seconds left for the whole command
   timeout $2 python3 scripts/curriculum.py --tasks $TASKS --init-from "$INIT" --total-steps ${STEPS:-2000000} \
     --train-seconds ${TRAIN:-190} --time-budget $(( $2 - 25 )) --num-envs ${ENVS:-256} --num-minibatches ${MB:-16} --updates-per-chunk 2 \
-    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true}" --out $RUNS/$1 \
+    --eval-episodes 256 --task-options "{\"backend\": \"$1\", \"attach\": true${TOPTS:+, $TOPTS}}" --out $RUNS/$1 \
     --results $R/results $EXTRA 2>&1 | grep -v "^Module\|^Warp \|^  *Devices\|^     \"\|iterations limit\|To disable the print" | tail -40
   return ${PIPESTATUS[0]}
 }
 autopack 30
 if python3 -c "import warp" 2>/dev/null; then
   grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"  # no fallback: its partial rows were never grid rows
+  save_warpcache
 else
   echo "no warp: MJX-JAX"; grid mjx $(( ${LIMIT:-570} - SECONDS ))
 fi

@@ -13,6 +13,20 @@ if [ -f $S/warp.tar.xz.sha256 ] && [ ! -d $G/site/warp ] &&
    [ "$(cat $S/warp.tar.xz.part0* | sha256sum | cut -d' ' -f1)" = "$(cat $S/warp.tar.xz.sha256)" ]; then
   cat $S/warp.tar.xz.part0* | xz -d | tar x -C $G/site && echo "warp unpacked"
 fi
+# MuJoCo Warp's compiled kernels (a lease's first Warp call builds them: 138-186 s on an H100, then 31-63 s
+# a call): a cache that an earlier lease's `save_warpcache` brought back travels as warpcache.tar.xz in .w1
+# (pack_wheels.sh) and is unpacked once, whole or not at all; without one Warp builds them as before.
+export WARP_CACHE_PATH=$G/warpcache
+if [ -f $S/warpcache.tar.xz ] && [ ! -d $WARP_CACHE_PATH ]; then
+  D=$(mktemp -d $G/warpcache.XXXX)
+  tar xJf $S/warpcache.tar.xz -C $D 2>/dev/null && [ -d $D/warpcache ] && mv $D/warpcache $WARP_CACHE_PATH &&
+    echo "warp kernel cache unpacked"
+  rm -rf $D
+fi
+save_warpcache() {  # this machine's kernel cache into $OUT, for pack_wheels.sh (benchmarks/README.md)
+  [ -d $WARP_CACHE_PATH ] || return 0
+  tar cJf $OUT/.warpcache.tar.xz -C $G warpcache && mv $OUT/.warpcache.tar.xz $OUT/warpcache.tar.xz
+}
 ls $S/*.whl >/dev/null 2>&1 && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target $G/site $S/*.whl
 export PYTHONPATH=$G/site:$PWD PYTHONUNBUFFERED=1
 if [ -f $S/anchor/mjx_panda.xml ] && [ -d $G/site/mujoco_playground ]; then
