@@ -31,8 +31,8 @@ grid() {  # backend, seconds left for the whole command
 autopack 30
 if python3 -c "import warp" 2>/dev/null; then
   grid warp $(( ${LIMIT:-570} - SECONDS )) || echo "warp grid rc=$?"  # no fallback: its partial rows were never grid rows
-  save_warpcache
 else
   echo "no warp: MJX-JAX"; grid mjx $(( ${LIMIT:-570} - SECONDS ))
 fi
 stop_autopack; pack
+save_warpcache  # after the results: a cut call loses the cache, never the grid

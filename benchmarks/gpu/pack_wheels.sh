@@ -15,7 +15,7 @@ A=$(mktemp -d)/warp.tar.xz
 tar cf - -C $SITE --exclude=warp/examples --exclude=warp/tests --exclude=warp/bin/warp-clang.so \
   --exclude=__pycache__ warp $(cd $SITE && ls -d warp_lang-*.dist-info) | xz -9 -T0 > $A
 # MuJoCo Warp's kernel cache, where a device call's save_warpcache brought one back (setup.sh): into .w1
-WC=${WARPCACHE:-.warpcache.tar.xz}; [ -f $WC ] && cp $WC .w1/warpcache.tar.xz
+WC=${WARPCACHE:-.warpcache.tar.xz}; [ -f "$WC" ] && cp "$WC" .w1/warpcache.tar.xz
 P1=3780000 P2=38000000  # bytes of parts 1 and 2 (part 3 is the rest): each call's carry under 64 MiB, the same slack in all three
 head -c $P1 $A > .w1/warp.tar.xz.part01
 tail -c +$((P1 + 1)) $A | head -c $P2 > .w2/warp.tar.xz.part02

@@ -25,7 +25,7 @@ if [ -f $S/warpcache.tar.xz ] && [ ! -d $WARP_CACHE_PATH ]; then
 fi
 save_warpcache() {  # this machine's kernel cache into $OUT, for pack_wheels.sh (benchmarks/README.md)
   [ -d $WARP_CACHE_PATH ] || return 0
-  tar cJf $OUT/.warpcache.tar.xz -C $G warpcache && mv $OUT/.warpcache.tar.xz $OUT/warpcache.tar.xz
+  XZ_OPT=-T0 tar cJf $OUT/warpcache.tar.xz.partial -C $G warpcache && mv $OUT/warpcache.tar.xz.partial $OUT/warpcache.tar.xz
 }
 ls $S/*.whl >/dev/null 2>&1 && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target $G/site $S/*.whl
 export PYTHONPATH=$G/site:$PWD PYTHONUNBUFFERED=1

@@ -11,7 +11,6 @@ import shutil
 import subprocess
 import tarfile
 
-import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -52,8 +51,10 @@ def test_no_device_script_trains_into_a_fixed_folder():
     assert "--out /tmp/" not in text, f"{os.path.basename(path)}: --out must be under this call's $RUNS"
 
 
+
 def _kernel_cache_call(workdir, gpu_tmp, out, then=""):
-  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; echo $WARP_CACHE_PATH; {then}"
+  """One device call's setup.sh, then `then`; returns the WARP_CACHE_PATH it exported."""
+  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; echo cache=$WARP_CACHE_PATH; {then}"
   env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out))
   proc = subprocess.run(["bash", "-c", script], cwd=workdir, env=env, capture_output=True, text=True,
                         timeout=120, check=True)
@@ -62,14 +63,14 @@ def _kernel_cache_call(workdir, gpu_tmp, out, then=""):
 
 @pytest.mark.skipif(shutil.which("bash") is None or shutil.which("xz") is None, reason="bash and xz")
 def test_a_carried_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought_back(tmp_path):
-  rng = np.random.default_rng()
-  blob = rng.bytes(int(rng.integers(1000, 5000)))  # a kernel module's file, of fresh content
-  built = tmp_path / "built" / "warpcache" / "1.20.1" / f"wp_mod_{rng.integers(1 << 30):x}"
-  built.mkdir(parents=True)
-  (built / "kernel.sm90.cubin").write_bytes(blob)
+  blob = os.urandom(4096)  # a kernel module's file, of fresh content
+  module = f"wp_mod_{os.urandom(4).hex()}"
+  (tmp_path / "built" / "warpcache" / "1.20.1" / module).mkdir(parents=True)
+  (tmp_path / "built" / "warpcache" / "1.20.1" / module / "kernel.sm90.cubin").write_bytes(blob)
   archive = tmp_path / "warpcache.tar.xz"
   subprocess.run(["tar", "cJf", str(archive), "-C", str(tmp_path / "built"), "warpcache"], check=True)
-  for case, payload in (("whole", archive.read_bytes()), ("cut", archive.read_bytes()[: archive.stat().st_size // 2])):
+  whole = archive.read_bytes()
+  for case, payload in (("whole", whole), ("cut", whole[: len(whole) // 2])):
     work = tmp_path / case / "tree"
     (work / "benchmarks" / "gpu").mkdir(parents=True)
     shutil.copy(os.path.join(GPU, "setup.sh"), work / "benchmarks" / "gpu")
@@ -77,14 +78,15 @@ def test_a_carried_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought
     (work / ".w1" / "warpcache.tar.xz").write_bytes(payload)
     gpu_tmp, out = tmp_path / case / "machine_tmp", tmp_path / case / "out"
     out.mkdir()
-    cache = _kernel_cache_call(work, gpu_tmp, out, then="save_warpcache")
-    assert cache == str(gpu_tmp / "warpcache")
-    unpacked = gpu_tmp / "warpcache" / "1.20.1" / built.name / "kernel.sm90.cubin"
-    leftovers = [p.name for p in gpu_tmp.iterdir() if p.name.startswith("warpcache.")]
-    assert leftovers == []
+    cache = gpu_tmp / "warpcache"
+    assert _kernel_cache_call(work, gpu_tmp, out, then="save_warpcache") == f"cache={cache}"
+    assert [p.name for p in gpu_tmp.iterdir() if p.name.startswith("warpcache.")] == []  # no temp left
     if case == "whole":
-      assert unpacked.read_bytes() == blob
+      assert (cache / "1.20.1" / module / "kernel.sm90.cubin").read_bytes() == blob
       with tarfile.open(out / "warpcache.tar.xz") as tar:  # what save_warpcache brings back
-        assert tar.extractfile(f"warpcache/1.20.1/{built.name}/kernel.sm90.cubin").read() == blob
+        assert tar.extractfile(f"warpcache/1.20.1/{module}/kernel.sm90.cubin").read() == blob
+      (cache / "built_here").write_text("x")  # a later call keeps what this machine built since
+      _kernel_cache_call(work, gpu_tmp, out)
+      assert (cache / "built_here").exists()
     else:  # a cut archive leaves no cache (Warp builds its kernels) and nothing to bring back
-      assert not (gpu_tmp / "warpcache").exists() and not (out / "warpcache.tar.xz").exists()
+      assert not cache.exists() and not (out / "warpcache.tar.xz").exists()
