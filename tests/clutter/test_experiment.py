@@ -20,6 +20,8 @@ def test_a_scene_with_nothing_eligible_is_reset(rng):
   adr = world.scene.object_qpos[0]
   q[adr:adr + 3] = (0.572 + rng.uniform(-0.005, 0.005), rng.uniform(-0.005, 0.005), height + 1e-3)
   q[adr + 3:adr + 7] = quat
+  pipe = world.scene.object_qpos[1]  # parked before reset homes the arm: the tipped box overlaps the
+  q[pipe:pipe + 3] = sc.PARK + [0.3, 0, 0]  # pipe's start, which rode it up to 2.9 cm (TEST_SEED=330223202)
   world.exec.reset(q)
   world.exec._park(1)  # pylint: disable=protected-access  # the pipe was grasped
   assert abs(world.exec.object_positions()[0, 2] - 0.025) < 2e-3
