@@ -17,14 +17,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 GPU = os.path.join(ROOT, "benchmarks", "gpu")
 
 
-def _call(workdir, gpu_tmp, out, task):
-  """One device call, as far as setup.sh goes: stage (nothing here), then a run under $RUNS."""
-  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; mkdir -p $RUNS/{task}; " \
-           f"echo '{{}}' > $RUNS/{task}/config.json; echo x > $RUNS/{task}/checkpoint.msgpack; pack; echo $RUNS"
+def _device_call(workdir, gpu_tmp, out, script):
+  """`script` after setup.sh, as a device call runs it (/tmp at `gpu_tmp`, $OUT at `out`); its stdout lines."""
+  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; {script}"
   env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out))
   proc = subprocess.run(["bash", "-c", script], cwd=workdir, env=env, capture_output=True, text=True,
                         timeout=120, check=True)
-  return proc.stdout.strip().splitlines()[-1]
+  return proc.stdout.strip().splitlines()
+
+
+def _call(workdir, gpu_tmp, out, task):
+  """One device call, as far as setup.sh goes: stage (nothing here), then a run under $RUNS."""
+  script = f"mkdir -p $RUNS/{task}; echo '{{}}' > $RUNS/{task}/config.json; " \
+           f"echo x > $RUNS/{task}/checkpoint.msgpack; pack; echo $RUNS"
+  return _device_call(workdir, gpu_tmp, out, script)[-1]
 
 
 @pytest.mark.skipif(shutil.which("bash") is None, reason="the device calls are bash scripts")
@@ -51,14 +57,9 @@ def test_no_device_script_trains_into_a_fixed_folder():
     assert "--out /tmp/" not in text, f"{os.path.basename(path)}: --out must be under this call's $RUNS"
 
 
-
 def _kernel_cache_call(workdir, gpu_tmp, out, then=""):
   """One device call's setup.sh, then `then`; returns the WARP_CACHE_PATH it exported."""
-  script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; echo cache=$WARP_CACHE_PATH; {then}"
-  env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out))
-  proc = subprocess.run(["bash", "-c", script], cwd=workdir, env=env, capture_output=True, text=True,
-                        timeout=120, check=True)
-  return proc.stdout.strip().splitlines()[0]
+  return _device_call(workdir, gpu_tmp, out, f"echo cache=$WARP_CACHE_PATH; {then}")[0]
 
 
 @pytest.mark.skipif(shutil.which("bash") is None or shutil.which("xz") is None, reason="bash and xz")
