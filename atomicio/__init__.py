@@ -57,6 +57,7 @@ def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2, allow_nan:
                mode="w")
 
 
-def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
-  """`arrays` as an uncompressed .npz, atomically."""
-  atomic_write(path, lambda f: np.savez(f, **arrays))
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, compress: bool = False) -> None:
+  """`arrays` as an .npz, atomically; deflated where `compress` (metrics and logs kept as results: about
+  half the bytes; `np.load` reads both), stored where not (checkpoints, rewritten often, barely shrink)."""
+  atomic_write(path, lambda f: (np.savez_compressed if compress else np.savez)(f, **arrays))

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+import atomicio
 import kernel_rl as kr
 
 # Fig. 8's "grasps the robot could have succeeded so far": in the paper's scene the best cycle is
@@ -123,7 +124,7 @@ def figures(logs, steps, out, gamma, scene="paper"):
   fig.tight_layout()
   fig.savefig(os.path.join(out, "figures.png"), dpi=100)
   plt.close(fig)
-  np.savez(os.path.join(out, "curves.npz"), **saved)
+  atomicio.write_npz(os.path.join(out, "curves.npz"), saved, compress=True)
   return summary
 
 

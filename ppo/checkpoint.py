@@ -17,6 +17,7 @@ import json
 import os
 import pathlib
 import zipfile
+import zlib
 from typing import Any, Iterator
 
 import jax
@@ -57,7 +58,7 @@ def _reading(path: str | os.PathLike, what: str, advice: str) -> Iterator[None]:
     yield
   except FileNotFoundError:
     raise
-  except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError, TypeError) as e:
+  except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError, TypeError) as e:
     if isinstance(e, ValueError) and "allow_pickle" in str(e):
       e = ValueError("it holds Python objects, which no file of ours does")
     raise CorruptFileError(f"{path} cannot be read as {what} ({type(e).__name__}: {e}): it is damaged "

@@ -62,7 +62,7 @@ def main(argv=None) -> None:
                os.path.join(args.results, f"curves_{scene}.npz"))
     write_npz(os.path.join(args.results, f"logs_{scene}.npz"),
               {f"{learner}/{rep}/{key}": value for learner, runs in logs.items()
-               for rep, run in enumerate(runs) for key, value in run.items()})
+               for rep, run in enumerate(runs) for key, value in run.items()}, compress=True)
   report.paper_figures(scenes, args.figure, args.steps)
   write_json(os.path.join(args.results, "summary.json"), summary)
   for scene, per_learner in summary.items():

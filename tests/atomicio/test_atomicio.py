@@ -2,6 +2,7 @@
 
 import json
 import os
+import zipfile
 
 import numpy as np
 import pytest
@@ -65,6 +66,22 @@ def test_write_npz_round_trips(tmp_path, rng):
   arrays = {"a": rng.normal(size=(3, 4)), "b": rng.integers(0, 9, 7)}
   atomicio.write_npz(tmp_path / "a.npz", arrays)
   with np.load(tmp_path / "a.npz") as f:
+    for k, v in arrays.items():
+      np.testing.assert_array_equal(f[k], v)
+
+
+def test_write_npz_compress_deflates_and_round_trips(tmp_path, rng):
+  """Metrics kept as results are written deflated (about half the bytes of a sweep's metrics.npz)."""
+  steps = rng.integers(0, 4, size=(6, 3, 200)).astype(np.float32)  # a metric's few distinct values
+  arrays = {"charts/success_rate": steps, "seed": rng.integers(0, 2**31, 3)}
+  atomicio.write_npz(tmp_path / "stored.npz", arrays)
+  atomicio.write_npz(tmp_path / "deflated.npz", arrays, compress=True)
+  with zipfile.ZipFile(tmp_path / "deflated.npz") as z:
+    assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_DEFLATED}
+  with zipfile.ZipFile(tmp_path / "stored.npz") as z:
+    assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+  assert (tmp_path / "deflated.npz").stat().st_size < 0.5 * (tmp_path / "stored.npz").stat().st_size
+  with np.load(tmp_path / "deflated.npz") as f:
     for k, v in arrays.items():
       np.testing.assert_array_equal(f[k], v)
 
