@@ -13,17 +13,19 @@ if [ -f $S/warp.tar.xz.sha256 ] && [ ! -d $G/site/warp ] &&
    [ "$(cat $S/warp.tar.xz.part0* | sha256sum | cut -d' ' -f1)" = "$(cat $S/warp.tar.xz.sha256)" ]; then
   cat $S/warp.tar.xz.part0* | xz -d | tar x -C $G/site && echo "warp unpacked"
 fi
-# MuJoCo Warp's compiled kernels (a lease's first Warp call builds them: 138-186 s on an H100, then 31-63 s
-# a call): a cache that an earlier lease's `save_warpcache` brought back travels as warpcache.tar.xz in .w1
-# (pack_wheels.sh) and is unpacked once, whole or not at all; without one Warp builds them as before.
+# MuJoCo Warp's compiled kernels (a lease's first Warp call builds them: 138-186 s on an H100 or H200,
+# then 31-71 s a call): the tracked benchmarks/gpu/warpcache.tar.xz, a cache that an earlier lease's
+# `save_warpcache` brought back, travels with the tree (a new checkout lost an ignored one) and is
+# unpacked once, whole or not at all; Warp builds any kernel it lacks, as without one.
 export WARP_CACHE_PATH=$G/warpcache
-if [ -f $S/warpcache.tar.xz ] && [ ! -d $WARP_CACHE_PATH ]; then
+WC=benchmarks/gpu/warpcache.tar.xz
+if [ -f $WC ] && [ ! -d $WARP_CACHE_PATH ]; then
   D=$(mktemp -d $G/warpcache.XXXX)
-  tar xJf $S/warpcache.tar.xz -C $D 2>/dev/null && [ -d $D/warpcache ] && mv $D/warpcache $WARP_CACHE_PATH &&
+  tar xJf $WC -C $D 2>/dev/null && [ -d $D/warpcache ] && mv $D/warpcache $WARP_CACHE_PATH &&
     echo "warp kernel cache unpacked"
   rm -rf $D
 fi
-save_warpcache() {  # this machine's kernel cache into $OUT, for pack_wheels.sh (benchmarks/README.md)
+save_warpcache() {  # this machine's kernel cache into $OUT, to replace $WC where it grew (benchmarks/README.md)
   [ -d $WARP_CACHE_PATH ] || return 0
   XZ_OPT=-T0 tar cJf $OUT/warpcache.tar.xz.partial -C $G warpcache && mv $OUT/warpcache.tar.xz.partial $OUT/warpcache.tar.xz
 }

@@ -63,7 +63,7 @@ def _kernel_cache_call(workdir, gpu_tmp, out, then=""):
 
 
 @pytest.mark.skipif(shutil.which("bash") is None or shutil.which("xz") is None, reason="bash and xz")
-def test_a_carried_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought_back(tmp_path):
+def test_the_trees_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought_back(tmp_path):
   blob = os.urandom(4096)  # a kernel module's file, of fresh content
   module = f"wp_mod_{os.urandom(4).hex()}"
   (tmp_path / "built" / "warpcache" / "1.20.1" / module).mkdir(parents=True)
@@ -75,8 +75,7 @@ def test_a_carried_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought
     work = tmp_path / case / "tree"
     (work / "benchmarks" / "gpu").mkdir(parents=True)
     shutil.copy(os.path.join(GPU, "setup.sh"), work / "benchmarks" / "gpu")
-    (work / ".w1").mkdir()
-    (work / ".w1" / "warpcache.tar.xz").write_bytes(payload)
+    (work / "benchmarks" / "gpu" / "warpcache.tar.xz").write_bytes(payload)  # travels with the tree
     gpu_tmp, out = tmp_path / case / "machine_tmp", tmp_path / case / "out"
     out.mkdir()
     cache = gpu_tmp / "warpcache"
@@ -91,3 +90,11 @@ def test_a_carried_warp_kernel_cache_is_unpacked_whole_or_not_at_all_and_brought
       assert (cache / "built_here").exists()
     else:  # a cut archive leaves no cache (Warp builds its kernels) and nothing to bring back
       assert not cache.exists() and not (out / "warpcache.tar.xz").exists()
+
+
+@pytest.mark.skipif(not os.path.exists(os.path.join(GPU, "warpcache.tar.xz")), reason="no kernel cache shipped")
+def test_the_shipped_warp_kernel_cache_is_a_whole_archive_of_one_cache_folder():
+  with tarfile.open(os.path.join(GPU, "warpcache.tar.xz")) as tar:  # reads to the end: a cut one raises
+    names = tar.getnames()
+  assert names and all(n == "warpcache" or n.startswith("warpcache/") for n in names)
+  assert any(n.endswith(".cubin") for n in names)
