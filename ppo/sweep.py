@@ -379,7 +379,7 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
         if writer:
           checkpoint.save_checkpoint(out / run_dir.CHECKPOINT_NAME, host_state, history, chunk + 1,
                                      prepared.run_config)
-          checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid), compress=True)
+          checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid))  # stored: no deflate per chunk
         bar.advance(run_steps * math.prod(shape), seconds, metrics)
         if on_chunk is not None:
           on_chunk(chunk + 1)
@@ -400,7 +400,8 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
   if writer:
-    checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid), compress=True)  # also when resuming a finished run
+    # deflated at the end (also when resuming a finished run): results keep it; ~15 ms a write, so not per chunk
+    checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid), compress=True)
     checkpoint.write_json(out / "summary.json", summary)
     _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
