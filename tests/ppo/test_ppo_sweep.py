@@ -57,6 +57,10 @@ def test_outputs(straight):
     np.testing.assert_array_equal(m["ent_coef"], [0.0, 0.01])
     np.testing.assert_array_equal(m["seed"], [0, 1])
     np.testing.assert_array_equal(m["charts/env_steps"][0, 0], [320, 640, 960, 1280])
+  with zipfile.ZipFile(out / "metrics.npz") as z:  # the finished run's, as results keep it: deflated
+    assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_DEFLATED}
+  with zipfile.ZipFile(out / "checkpoint.npz") as z:  # rewritten each chunk: stored
+    assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
   summary = json.loads((out / "summary.json").read_text())
   assert len(summary) == 4
   assert {"ent_coef", "clip_range", "seed", "final_success_rate", "final_return"} <= set(summary[0])
