@@ -400,7 +400,7 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
       entry.update(eval_success_rate=float(success), eval_return=float(ret), eval_episodes=cfg.eval_episodes)
     run_seconds += time.perf_counter() - tic
   if writer:
-    # deflated at the end (also when resuming a finished run): results keep it; ~15 ms a write, so not per chunk
+    # deflated at the end (also when resuming a finished run), as results keep it; not per chunk (atomicio)
     checkpoint.write_npz(out / "metrics.npz", _with_axes(history, grid), compress=True)
     checkpoint.write_json(out / "summary.json", summary)
     _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared)
