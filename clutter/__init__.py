@@ -8,10 +8,11 @@ scene, perception, actions and the experiment around the `kernel_rl` learner.
 
     clutter.run_experiment(clutter.Config(steps=100), "runs/clutter")   # §8, both learners
 
-Modules, one per stage: `scene` (MuJoCo scenes: the paper's, its random family, random piles), `primitives` (guarded
-top-down grasp and push), `segmentation` (§3, jitted array stages), `features` (§4 elevation
-grids), `perception` (camera -> point cloud -> segmentation, ARI), `actions` (candidate sampling),
-`experiment` (the §8 loop, resumable), `report` (Figs. 6-8 and the summary).
+Modules, one per stage: `scene` (MuJoCo scenes: the paper's, its random family, random piles,
+packed rows that need pushes), `primitives` (guarded top-down grasp and push), `segmentation` (§3,
+jitted array stages), `features` (§4 elevation grids), `perception` (camera -> point cloud ->
+segmentation, ARI), `actions` (candidate sampling), `experiment` (the §8 loop, resumable), `report`
+(Figs. 6-8 and the summary).
 """
 
 from clutter import actions, features, perception, primitives, report, scene, segmentation
@@ -20,7 +21,7 @@ from clutter.experiment import Config, run as run_experiment, run_repetition
 from clutter.perception import CAMERA, World, object_ari
 from clutter.primitives import Executor, Grasp, Push
 from clutter.scene import (ClutterScene, Shape, build, corridor_scene, left_corridor, paper_scene,
-                           random_corridor, random_pile, wall_groups)
+                           random_corridor, random_packed, random_pile, wall_groups)
 from clutter.segmentation import Segmentation, adjusted_rand_index, segment
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "perception",
     "primitives",
     "random_corridor",
+    "random_packed",
     "random_pile",
     "report",
     "run_experiment",

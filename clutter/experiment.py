@@ -17,6 +17,10 @@ Scenes (`Config.scene`):
            otherwise as "paper" (reset to the repetition's layout, `scene.left_corridor`,
            `scene.MIN_OBJECT_HEIGHT`). Every candidate grasp fails until a push frees one
            (`push_need`), as in the paper's scene; random piles do not need pushes.
+  "packed"  a pile that needs pushes (`scene.random_packed`): 2 or 3 boxes and pipes of the
+           corridor's sizes in a touching row on the open table, at a random yaw, drawn per
+           repetition; reset to the repetition's layout; an object has left when it is out of the
+           camera's view (`scene.left_workspace`); actions on objects of `actions.MIN_HEIGHT`.
   "pile"   `pile_objects` random objects (`scene.random_pile`, drawn per repetition), re-piled at
            new random poses at every reset (`scene.redrop`; objects that keep rolling out of view
            are put back by hand, `scene.place_back`); an object has left when it is out of
@@ -42,8 +46,9 @@ from clutter.perception import World, object_ari
 from clutter.primitives import Grasp
 from atomicio import write_json, write_npz
 
-SCENES = ("paper", "corridor", "pile")
+SCENES = ("paper", "corridor", "pile", "packed")
 CORRIDORS = ("paper", "corridor")  # scenes in the paper's corridor of walls
+FIXED = CORRIDORS + ("packed",)  # scenes reset to their repetition's layout
 # The pile is dropped under the camera (perception.CAMERA looks at x = 0.56 m), within +-6 cm.
 PILE_CENTER, PILE_SPREAD = (0.56, 0.0), 0.06
 
@@ -62,7 +67,8 @@ class Config:
   """Discount (0.5 in the paper)."""
   scene: str = "paper"
   """"paper" (the box and pipe of §8), "corridor" (random boxes and pipes in its corridor, one
-  layout per repetition) or "pile" (random objects, re-piled at every reset)."""
+  layout per repetition), "pile" (random objects, re-piled at every reset) or "packed" (a touching
+  row of boxes and pipes on the open table, one layout per repetition)."""
   pile_objects: int = 4
   """Objects of a "pile" scene."""
   pile_sizes: tuple[float, float] = (0.018, 0.035)
@@ -118,6 +124,8 @@ class _Setting:
       self.world = World()
     elif cfg.scene == "corridor":
       self.world = World(sc.random_corridor(np.random.default_rng([7, rep])))
+    elif cfg.scene == "packed":
+      self.world = World(sc.random_packed(np.random.default_rng([7, rep])))
     else:
       rng = np.random.default_rng([7, rep])
       scene, qpos = sc.random_pile(rng, cfg.pile_objects, center=PILE_CENTER, spread=PILE_SPREAD,
@@ -168,7 +176,7 @@ class _Setting:
 
   def reset(self, t: int) -> None:
     """The experimenter sets the scene up again after step t."""
-    if self.cfg.scene in CORRIDORS:
+    if self.cfg.scene in FIXED:
       self.world.exec.reset()
     else:
       rng = np.random.default_rng([8, self.rep, t])

@@ -12,8 +12,11 @@ import kernel_rl as kr
 # Fig. 8's "grasps the robot could have succeeded so far": in the paper's scene the best cycle is
 # push the box, grasp the pipe, grasp the box (in the random corridors, one push and two grasps
 # likewise); in a pile, at most one grasp per step (an upper
-# bound: it takes every object to be graspable as it lies).
-OPTIMAL_CYCLE = {"paper": (0.0, 1.0, 1.0), "corridor": (0.0, 1.0, 1.0), "pile": (1.0,)}
+# bound: it takes every object to be graspable as it lies); in a packed row, one push then a grasp
+# of each of its three objects (no start is graspable, `push_need`; an upper bound: it takes one
+# push to free all three, and the rows of two objects have 2 of 3 steps).
+OPTIMAL_CYCLE = {"paper": (0.0, 1.0, 1.0), "corridor": (0.0, 1.0, 1.0), "pile": (1.0,),
+                 "packed": (0.0, 1.0, 1.0, 1.0)}
 
 
 def empirical_values(rewards, types, left, gamma):

@@ -1,5 +1,6 @@
 """Clutter scenes for the kernel learner (Boularias et al. 2015, §8): the paper's box-and-pipe
-layout and random piles, built on the Panda scene of `assets/panda.xml`.
+layout, its random family in the same corridor, random piles, and packed rows on the open table (a
+pile that needs pushes), built on the Panda scene of `assets/panda.xml`.
 
 Every movable object is a free body named `obj<i>` with one geom `obj<i>_geom`; fixed obstacles
 are geoms `wall<i>` of the world body. `ClutterScene` keeps the ids a task needs.
@@ -197,6 +198,47 @@ def random_corridor(rng: np.random.Generator, timestep: float | None = None) -> 
       objects.append(Shape("cylinder", (r("radius"), r("half_width")), (0.0, 0.0, 0.0),
                            quat=_ALONG_Y, mass=r("pipe_mass"), rgba=rgba, friction=_PIPE_FRICTION))
   return corridor_scene(tuple(objects), timestep)
+
+
+PACKED_OBJECTS = (2, 3)  # objects of a `random_packed` row, drawn per repetition
+PACKED_CENTER = (0.56, 0.0)  # under the camera (`clutter.perception.CAMERA`)
+
+
+def random_packed(rng: np.random.Generator, timestep: float | None = None) -> ClutterScene:
+  """A pile that needs pushes, on the open table: 2 or 3 boxes and pipes (lying cylinders) of the
+  corridor's ranges (`CORRIDOR_RANGES`: each wider than the hand opens, so graspable only across
+  its depth), no two boxes side by side, in a touching row, centred under the camera and turned by a random yaw. Each object's
+  neighbour blocks a finger of every grasp across its depth; nothing holds the row but friction,
+  so pushes along the row or across it can open it (`clutter.experiment.push_need` measures it)."""
+  r = lambda name: float(rng.uniform(*CORRIDOR_RANGES[name]))
+  yaw = float(rng.uniform(-np.pi, np.pi))
+  turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+  kinds = []
+  for _ in range(int(rng.integers(PACKED_OBJECTS[0], PACKED_OBJECTS[1] + 1))):
+    # No two boxes touch: the depth image cannot separate them (they segment as one object) and
+    # they slide together under a push (`random_corridor` leaves them out for the same reasons).
+    kinds.append("cylinder" if kinds[-1:] == ["box"] else str(rng.choice(["box", "cylinder"])))
+  sizes = [(r("box_depth"), r("half_width"), r("box_height")) if k == "box"
+           else (r("radius"), r("half_width")) for k in kinds]
+  depth = lambda k, size: size[0]  # half extent along the row (a pipe's radius)
+  total = sum(2 * depth(k, s) for k, s in zip(kinds, sizes))
+  along = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+  x = -total / 2
+  objects = []
+  for k, size in zip(kinds, sizes):
+    x += depth(k, size)
+    rgba = tuple(float(c) for c in rng.uniform(0.2, 1.0, 3)) + (1.0,)
+    quat = np.zeros(4)
+    if k == "box":
+      quat, height, mass, friction = turn, size[2], r("box_mass"), Shape.friction
+    else:
+      mujoco.mju_mulQuat(quat, turn, np.array(_ALONG_Y))
+      height, mass, friction = size[0], r("pipe_mass"), _PIPE_FRICTION
+    pos = np.array([*PACKED_CENTER, height]) + x * along
+    objects.append(Shape(str(k), tuple(size), tuple(float(v) for v in pos),
+                         tuple(float(v) for v in quat), mass=mass, rgba=rgba, friction=friction))
+    x += depth(k, size)
+  return build(tuple(objects), (), timestep)
 
 
 def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:

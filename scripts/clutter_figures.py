@@ -31,6 +31,8 @@ class Args:
   """Run folders of random corridors, --scene corridor (or a `logs_corridor.npz` this script wrote)."""
   pile: tuple[str, ...] = ()
   """Run folders of random piles, --scene pile (or a `logs_pile.npz` this script wrote)."""
+  packed: tuple[str, ...] = ()
+  """Run folders of packed rows, --scene packed (or a `logs_packed.npz` this script wrote)."""
   figure: str = "docs/clutter_fig7_fig8.png"
   results: str = "results/clutter"
   steps: int = 100
@@ -40,7 +42,8 @@ class Args:
 def main(argv=None) -> None:
   args = tyro.cli(Args, args=argv, description=__doc__.splitlines()[0])
   scenes = {}
-  for scene, folders in (("paper", args.paper), ("corridor", args.corridor), ("pile", args.pile)):
+  for scene, folders in (("paper", args.paper), ("corridor", args.corridor), ("pile", args.pile),
+                         ("packed", args.packed)):
     logs: dict[str, list] = {}
     for folder in folders:
       for learner, runs in report.load_logs(folder).items():
@@ -51,7 +54,7 @@ def main(argv=None) -> None:
     if logs:
       scenes[scene] = logs
   if not scenes:
-    raise SystemExit("no runs: give --paper, --corridor and/or --pile folders")
+    raise SystemExit("no runs: give --paper, --corridor, --pile and/or --packed folders")
   os.makedirs(args.results, exist_ok=True)
   summary = {}
   for scene, logs in scenes.items():

@@ -6,6 +6,7 @@ import json
 import numpy as np
 
 import kernel_rl as kr
+from clutter import experiment as ex
 from clutter import report
 
 
@@ -78,3 +79,9 @@ def test_push_breakdown_counts_the_null_pushes(rng):
   assert report.push_breakdown(run)["null"] == want
   run["moved"][0] = np.nan  # a log resumed from before `moved` existed: not counted
   assert "null" not in report.push_breakdown(run)
+
+
+def test_every_scene_has_its_optimal_cycle():
+  """Fig. 8's regret needs each scene's best cycle: a scene added without one raises KeyError only
+  in the summary, after its run's last repetition."""
+  assert set(report.OPTIMAL_CYCLE) == set(ex.SCENES)
