@@ -207,37 +207,37 @@ PACKED_CENTER = (0.56, 0.0)  # under the camera (`clutter.perception.CAMERA`)
 def random_packed(rng: np.random.Generator, timestep: float | None = None) -> ClutterScene:
   """A pile that needs pushes, on the open table: 2 or 3 boxes and pipes (lying cylinders) of the
   corridor's ranges (`CORRIDOR_RANGES`: each wider than the hand opens, so graspable only across
-  its depth), no two boxes side by side, in a touching row, centred under the camera and turned by a random yaw. Each object's
-  neighbour blocks a finger of every grasp across its depth; nothing holds the row but friction,
-  so pushes along the row or across it can open it (`clutter.experiment.push_need` measures it)."""
+  its depth), no two boxes side by side, in a touching row centred under the camera and turned by
+  a random yaw. Each object's neighbour blocks a finger of every grasp across its depth; nothing
+  holds the row but friction, so pushes along it or across it can open it
+  (`clutter.experiment.push_need` measures it)."""
   r = lambda name: float(rng.uniform(*CORRIDOR_RANGES[name]))
   yaw = float(rng.uniform(-np.pi, np.pi))
   turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+  along = np.array([np.cos(yaw), np.sin(yaw), 0.0])
   kinds = []
   for _ in range(int(rng.integers(PACKED_OBJECTS[0], PACKED_OBJECTS[1] + 1))):
-    # No two boxes touch: the depth image cannot separate them (they segment as one object) and
-    # they slide together under a push (`random_corridor` leaves them out for the same reasons).
+    # No two boxes side by side: the depth image does not separate two touching boxes (ARI
+    # 0.00-0.56 in the draws that had them: they segment as one object).
     kinds.append("cylinder" if kinds[-1:] == ["box"] else str(rng.choice(["box", "cylinder"])))
+  # size[0] is each object's half extent along the row (a box's depth, a pipe's radius)
   sizes = [(r("box_depth"), r("half_width"), r("box_height")) if k == "box"
            else (r("radius"), r("half_width")) for k in kinds]
-  depth = lambda k, size: size[0]  # half extent along the row (a pipe's radius)
-  total = sum(2 * depth(k, s) for k, s in zip(kinds, sizes))
-  along = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-  x = -total / 2
+  x = -sum(size[0] for size in sizes)
   objects = []
-  for k, size in zip(kinds, sizes):
-    x += depth(k, size)
+  for kind, size in zip(kinds, sizes):
+    x += size[0]
     rgba = tuple(float(c) for c in rng.uniform(0.2, 1.0, 3)) + (1.0,)
-    quat = np.zeros(4)
-    if k == "box":
+    if kind == "box":
       quat, height, mass, friction = turn, size[2], r("box_mass"), Shape.friction
     else:
+      quat = np.zeros(4)
       mujoco.mju_mulQuat(quat, turn, np.array(_ALONG_Y))
       height, mass, friction = size[0], r("pipe_mass"), _PIPE_FRICTION
     pos = np.array([*PACKED_CENTER, height]) + x * along
-    objects.append(Shape(str(k), tuple(size), tuple(float(v) for v in pos),
+    objects.append(Shape(kind, tuple(size), tuple(float(v) for v in pos),
                          tuple(float(v) for v in quat), mass=mass, rgba=rgba, friction=friction))
-    x += depth(k, size)
+    x += size[0]
   return build(tuple(objects), (), timestep)
 
 
