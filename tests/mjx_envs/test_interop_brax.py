@@ -146,11 +146,10 @@ def test_brax_ppo_trains_our_task():
   assert after > before + 2.0, evals
 
 
-def test_brax_env_step_updates_the_metrics_wrappers_added():
+def test_brax_env_step_updates_the_metrics_wrappers_added(rng):
   """A metric a Brax wrapper put into the state (EvalWrapper: `reward`) survives the step, and the task's
   metrics are those of our step (issue 17, item 4: BraxEnv.step replaced state.metrics)."""
   env = BraxEnv("point_reach", **OPTIONS)
-  rng = np.random.default_rng()
   state = env.reset(jax.random.PRNGKey(int(rng.integers(2**31))))
   marker = float(rng.normal())
   state.metrics["reward"] = jnp.float32(marker)
@@ -160,8 +159,10 @@ def test_brax_env_step_updates_the_metrics_wrappers_added():
   ours = env.task.step(mjx_envs.State(state.pipeline_state["data"], state.obs, state.reward, state.done,
                                       jnp.zeros(()), {}, state.pipeline_state["info"]), action)
   assert set(stepped.metrics) == set(ours.metrics) | {"reward", "wrapper_count"}
+  # The jitted step against the task's eager one: float32 arithmetic in another order (CI's fresh
+  # clone of 2026-12-23 saw `progress` 1.08e-6 apart relatively, past the 1e-6 this test had).
   for key, value in ours.metrics.items():
-    np.testing.assert_allclose(stepped.metrics[key], value, rtol=1e-6, err_msg=key)
+    np.testing.assert_allclose(stepped.metrics[key], value, rtol=1e-5, atol=1e-7, err_msg=key)
   assert float(stepped.metrics["wrapper_count"]) == 3.0
   assert float(stepped.metrics["reward"]) == pytest.approx(marker)  # left to the wrapper that owns it
 
