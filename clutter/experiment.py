@@ -49,7 +49,8 @@ from atomicio import write_json, write_npz
 SCENES = ("paper", "corridor", "pile", "packed")
 CORRIDORS = ("paper", "corridor")  # scenes in the paper's corridor of walls
 FIXED = CORRIDORS + ("packed",)  # scenes reset to their repetition's layout
-# The pile is dropped under the camera (perception.CAMERA looks at x = 0.56 m), within +-6 cm.
+# Piles are dropped (and packed rows laid) under the camera (perception.CAMERA looks at x = 0.56 m),
+# a pile within +-6 cm.
 PILE_CENTER, PILE_SPREAD = (0.56, 0.0), 0.06
 
 
@@ -125,7 +126,7 @@ class _Setting:
     elif cfg.scene == "corridor":
       self.world = World(sc.random_corridor(np.random.default_rng([7, rep])))
     elif cfg.scene == "packed":
-      self.world = World(sc.random_packed(np.random.default_rng([7, rep])))
+      self.world = World(sc.random_packed(np.random.default_rng([7, rep]), PILE_CENTER))
     else:
       rng = np.random.default_rng([7, rep])
       scene, qpos = sc.random_pile(rng, cfg.pile_objects, center=PILE_CENTER, spread=PILE_SPREAD,

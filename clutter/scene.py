@@ -201,14 +201,14 @@ def random_corridor(rng: np.random.Generator, timestep: float | None = None) -> 
 
 
 PACKED_OBJECTS = (2, 3)  # objects of a `random_packed` row, drawn per repetition
-PACKED_CENTER = (0.56, 0.0)  # under the camera (`clutter.perception.CAMERA`)
 
 
-def random_packed(rng: np.random.Generator, timestep: float | None = None) -> ClutterScene:
+def random_packed(rng: np.random.Generator, center=(0.56, 0.0),
+                  timestep: float | None = None) -> ClutterScene:
   """A pile that needs pushes, on the open table: 2 or 3 boxes and pipes (lying cylinders) of the
   corridor's ranges (`CORRIDOR_RANGES`: each wider than the hand opens, so graspable only across
-  its depth), no two boxes side by side, in a touching row centred under the camera and turned by
-  a random yaw. Each object's neighbour blocks a finger of every grasp across its depth; nothing
+  its depth), no two boxes side by side, in a touching row centred on `center` (under the camera by
+  default, as `left_workspace`'s) and turned by a random yaw. Each object's neighbour blocks a finger of every grasp across its depth; nothing
   holds the row but friction, so pushes along it or across it can open it
   (`clutter.experiment.push_need` measures it)."""
   r = lambda name: float(rng.uniform(*CORRIDOR_RANGES[name]))
@@ -234,7 +234,7 @@ def random_packed(rng: np.random.Generator, timestep: float | None = None) -> Cl
       quat = np.zeros(4)
       mujoco.mju_mulQuat(quat, turn, np.array(_ALONG_Y))
       height, mass, friction = size[0], r("pipe_mass"), _PIPE_FRICTION
-    pos = np.array([*PACKED_CENTER, height]) + x * along
+    pos = np.array([*center, height]) + x * along
     objects.append(Shape(kind, tuple(size), tuple(float(v) for v in pos),
                          tuple(float(v) for v in quat), mass=mass, rgba=rgba, friction=friction))
     x += size[0]

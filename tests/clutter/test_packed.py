@@ -11,7 +11,8 @@ from mjx_envs import panda
 
 
 def test_packed_objects_rest_touching_in_a_row(rng):
-  scene = sc.random_packed(rng)
+  center = tuple(rng.uniform([0.5, -0.05], [0.6, 0.05]))
+  scene = sc.random_packed(rng, center)
   kinds = [o.kind for o in scene.objects]
   lo, hi = sc.PACKED_OBJECTS
   assert lo <= len(kinds) <= hi and set(kinds) <= {"box", "cylinder"}
@@ -21,18 +22,18 @@ def test_packed_objects_rest_touching_in_a_row(rng):
   settled = sc.settle(scene, start)
   at = settled[np.add.outer(scene.object_qpos, np.arange(3))]
   np.testing.assert_allclose(at, start[np.add.outer(scene.object_qpos, np.arange(3))], atol=2e-3)
-  assert not sc.left_workspace(at, sc.PACKED_CENTER).any()
+  assert not sc.left_workspace(at, center).any()
   for o in scene.objects:
     assert 2 * o.size[1] > 2 * panda.FINGER_OPEN  # wider than the hand opens across the row
   # the row touches: neighbours' centres lie their half depths (box depth, pipe radius) apart, on
-  # one line through PACKED_CENTER
+  # one line through `center`
   centers = np.array([o.pos[:2] for o in scene.objects])
   gaps = np.linalg.norm(np.diff(centers, axis=0), axis=1)
   depths = np.array([o.size[0] for o in scene.objects])
   np.testing.assert_allclose(gaps, depths[:-1] + depths[1:], atol=1e-9)
   ends = centers[[0, -1]] + np.array([-1, 1])[:, None] * depths[[0, -1], None] * (
       (centers[-1] - centers[0]) / np.linalg.norm(centers[-1] - centers[0]))
-  np.testing.assert_allclose(ends.mean(0), sc.PACKED_CENTER, atol=1e-9)
+  np.testing.assert_allclose(ends.mean(0), center, atol=1e-9)
 
 
 def test_a_packed_start_needs_a_push(rng):
