@@ -148,7 +148,7 @@ class KernelRLAgent:
     search_window: the bandwidth search runs on the latest whole sequences within this many
       transitions (the paper's runs never exceed it; it bounds the search's cost in long runs).
     cv_target: the Bellman target of the bandwidth search, see `loso_bellman_error` (None: the
-      learner's default, "optimal" for "model", "empirical" for "value_regression").
+      default, "empirical" for every learner, §7 as printed; "optimal" is the project's variant).
     cv_rule: how the bandwidth search picks among its candidates: "min" (the paper) or "one_se"
       (the largest within one standard error of the least), see `loso_bandwidth_search`.
     engine: "lists" (sorted neighbour lists kept up to date one state and one transition at a

@@ -9,10 +9,10 @@ held-out sequences. The search then follows §7: eps_grasp over xi_grasp / 2^n, 
 eps_push = 0, refined on a grid over [eps*, 2 eps*]; then eps_push likewise with eps_grasp fixed.
 
 Which V and Q (`target`):
-  "empirical"  the paper's §7 as printed: V_pi_hat, Q_pi_hat of the empirical policy pi_hat (the
-               executed actions), from the learned model ("model") or from eq. 1 on the empirical
-               returns ("value_regression", the §8 baseline).
-  "optimal"    (the "model" learner's default) the Bellman optimality error of the learned Q*:
+  "empirical"  (every learner's default) the paper's §7 as printed: V_pi_hat, Q_pi_hat of the
+               empirical policy pi_hat (the executed actions), from the learned model ("model") or
+               from eq. 1 on the empirical returns ("value_regression", the §8 baseline).
+  "optimal"    (the project's variant, "model" only) the Bellman optimality error of the learned Q*:
                Q = Q*_train(s_i, a_i) and V(s_{i+1}) = max_a Q*_train(s_{i+1}, a) over the
                candidates sampled in s_{i+1}, by value iteration on the MDP over U_t that the
                training sequences define (§5). Why (docs/kernel_rl.md, "Diagnosis"): under pi_hat a
@@ -371,9 +371,12 @@ def _loso_error(data, eps_candidates, gamma, learner, target, num_folds):
 
 
 def default_target(learner: str) -> str:
-  """The Bellman target of `learner`'s cross-validation: "optimal" for the model, "empirical" for
-  the value-regression baseline (which has no model to be greedy in)."""
-  return "optimal" if learner == "model" else "empirical"
+  """The Bellman target of `learner`'s cross-validation: "empirical" for every learner, §7 as
+  printed ("BE ... where V_pi_hat, Q_pi_hat and pi_hat are respectively the state and state-action
+  value functions and the empirical policy (executed actions)"). "optimal" is the project's
+  variant, an option of the model learner only."""
+  checks.check_choice("learner", learner, LEARNERS)
+  return "empirical"
 
 
 def _validate(data, gamma, learner, target, num_folds) -> str:
@@ -401,8 +404,8 @@ def loso_bellman_error(data: ds.Dataset, eps_candidates, *, learner: str = "mode
       empirical returns, §8).
     gamma: discount in [0, 1).
     num_folds: at most this many sequences are held out, one per fold.
-    target: "optimal" (Q* by value iteration; "model" only, its default) or "empirical" (the
-      empirical policy, §7 as printed; the baseline's default). See the module docstring.
+    target: "empirical" (the empirical policy, §7 as printed; the default) or "optimal" (Q* by
+      value iteration, the project's variant; "model" only). See the module docstring.
     standard_error: also return the standard error of each average over the held-out sequences
       (sample standard deviation / sqrt(sequences); 0 with fewer than two).
 

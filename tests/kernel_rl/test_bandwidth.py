@@ -88,12 +88,19 @@ def test_one_se_rule_takes_the_largest_bandwidth_within_one_standard_error(rng, 
   assert float(s.grasp_grid[0]) >= float(default.grasp_grid[0]) - 1e-6
 
 
-def test_model_default_target_is_optimal(rng):
+def test_default_target_is_the_papers_empirical_policy(rng):
+  """§7 as printed scores the Bellman error under the executed policy pi_hat: the default of both
+  learners, the search's and the agent's, is the reference's empirical-policy error."""
   a = ref.random_arrays(rng, 20, 3, 3, t=19)
   data = kr.make_dataset(**a)
   eps = np.stack([ref.random_eps(rng, 0, 10) for _ in range(3)])
-  np.testing.assert_array_equal(kr.loso_bellman_error(data, eps),
-                                kr.loso_bellman_error(data, eps, target="optimal"))
+  for learner in kr.LEARNERS:
+    want = [ref.loso_error(a["features"], a["types"], a["executed"], a["rewards"], a["terminal"],
+                           a["sequence"], 19, e, 0.5, learner, 16) for e in eps]
+    np.testing.assert_allclose(kr.loso_bellman_error(data, eps, learner=learner), want,
+                               rtol=1e-4, atol=1e-6)
+    agent = kr.KernelRLAgent(3, 3, learner=learner)
+    assert agent.config["cv_target"] == "empirical"
   with pytest.raises(ValueError, match="needs the learned model"):
     kr.loso_bellman_error(data, eps, learner="value_regression", target="optimal")
 
