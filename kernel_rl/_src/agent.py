@@ -351,11 +351,13 @@ class KernelRLAgent:
     Returns:
       The index (into the K' candidates) of the action to execute.
     """
-    features = np.asarray(features, np.float32)
+    with np.errstate(over="ignore"):  # a float64 beyond float32's range: inf, refused below
+      features = np.asarray(features, np.float32)
     k, f = self.config["num_candidates"], self.config["feature_dim"]
     if features.ndim != 2 or features.shape[1] != f or not 1 <= features.shape[0] <= k:
       raise ValueError(f"features must have shape [K', {f}] with 1 <= K' <= {k}, "
                        f"got {list(features.shape)}.")
+    checks.check_finite("features", features, row="candidate")  # masked ones too: they are recorded
     kk = features.shape[0]
     checks.check_shape("types", types, (kk,))
     types = np.asarray(types)
@@ -398,8 +400,14 @@ class KernelRLAgent:
     action, re-tunes the bandwidths (§7) and saves."""
     if not self._pending:
       raise RuntimeError("observe() needs a preceding choose() for the same step.")
+    checks.check_shape("reward", reward, ())
+    with np.errstate(over="ignore"):
+      r = np.float32(reward)
+    if not np.isfinite(r):  # refused before it is recorded: the step can be observed again
+      raise ValueError(f"reward must be a finite float32 (a NaN or inf would reach every Q through "
+                       f"the Bellman backups), got {reward!r}.")
     self._data, self._lists = self._programs["observe"](
-        self._data, self._lists, np.int32(self._action), np.float32(reward), np.bool_(terminal))
+        self._data, self._lists, np.int32(self._action), r, np.bool_(terminal))
     self._pending = False
     every, growth = self.config["retune_every"], self.config["retune_growth"]
     if every and self.t % every == 0 and self.t >= self.last_retune * (1.0 + growth):
@@ -488,6 +496,9 @@ class KernelRLAgent:
     for name in _FIELDS:
       if len(history[name]) != t:
         raise ValueError(f"history[{name!r}] must have {t} rows, got {len(history[name])}.")
+    for name in ("features", "rewards"):
+      with np.errstate(over="ignore"):
+        checks.check_finite(f"history[{name!r}]", np.asarray(history[name], np.float32))
     ds.make_dataset(*(np.asarray(history[name]) for name in ("features", "types", "executed",
                                                              "rewards", "terminal", "sequence",
                                                              "candidate_mask")), t=t)  # validates

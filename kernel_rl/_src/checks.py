@@ -52,6 +52,21 @@ def check_types(name: str, types) -> None:
       raise ValueError(f"{name} must hold action types 0 (grasp) or 1 (push), got values {np.unique(t)}.")
 
 
+def check_finite(name: str, x, row: str | None = None) -> None:
+  """Raises ValueError naming the first NaN or inf entry of `x` (and, with `row`, what its first index
+  is: "features[2, 0] (candidate 2)"), so that one bad value cannot spread through every estimate."""
+  if is_concrete(x):
+    values = np.asarray(x)
+    bad = ~np.isfinite(values)
+    if bad.any():
+      index = tuple(int(i) for i in np.argwhere(bad)[0])
+      entry = f"{name}[{', '.join(map(str, index))}]" if index else name
+      if row is not None and index:
+        entry += f" ({row} {index[0]})"
+      raise ValueError(f"{entry} is {values[index]}: {name} must be finite ({int(bad.sum())} of "
+                       f"{values.size} entries are not).")
+
+
 def check_positive_int(name: str, value, minimum: int = 1) -> None:
   if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
     raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")

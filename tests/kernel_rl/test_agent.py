@@ -230,3 +230,70 @@ def test_search_window_keeps_the_latest_whole_sequences(rng):
   np.testing.assert_allclose(np.asarray(got.eps), np.asarray(want.eps), rtol=1e-6)
   np.testing.assert_allclose(np.asarray(got.push_ladder_error), np.asarray(want.push_ladder_error),
                              rtol=1e-4, atol=1e-7)
+
+
+def _non_finite(rng):
+  """NaN, +-inf, or a finite float64 that overflows float32 (the agent's buffers)."""
+  return [np.nan, np.inf, -np.inf, float(rng.choice([-1, 1])) * 1e39][int(rng.integers(4))]
+
+
+def test_non_finite_reward_is_refused_and_the_agent_stays_usable(rng):
+  """Issue 35, item 1: observe(nan) was recorded, Q turned NaN everywhere within a few steps and
+  choose kept returning actions. The refused step leaves nothing behind: the agent continues
+  exactly as one that never saw the bad reward (an independent agent on the same world)."""
+  seed, steps = int(rng.integers(1 << 30)), int(rng.integers(3, 7))
+  reference, agent = kr.KernelRLAgent(**AGENT), kr.KernelRLAgent(**AGENT)
+  worlds = toy_clutter.ToyClutter(seed, K, F), toy_clutter.ToyClutter(seed, K, F)
+  toy_clutter.run(reference, worlds[0], steps)
+  toy_clutter.run(agent, worlds[1], steps)
+  actions = [a.choose(*env.candidates()) for env, a in zip(worlds, (reference, agent))]
+  bad = _non_finite(rng)
+  with pytest.raises(ValueError, match=r"reward must be a finite float32.*got"):
+    agent.observe(bad, bool(rng.integers(2)))
+  assert agent.t == steps
+  for env, a, action in zip(worlds, (reference, agent), actions):
+    a.observe(*env.step(action))
+  assert toy_clutter.run(agent, worlds[1], steps + 4) == toy_clutter.run(reference, worlds[0], steps + 4)
+  _same_history(agent, reference)
+  assert np.all(np.isfinite(np.asarray(agent.last_decision.q)))
+
+
+def test_non_finite_features_are_refused_naming_the_entry(rng, tmp_path):
+  """A NaN or inf in any candidate's features (a masked one too: it is recorded) is refused naming
+  the candidate and the entry, before anything is recorded; the next choose goes on as if the bad
+  call had not been made."""
+  seed = int(rng.integers(1 << 30))
+  reference, agent = kr.KernelRLAgent(**AGENT), kr.KernelRLAgent(**AGENT, path=tmp_path / "a.npz")
+  worlds = toy_clutter.ToyClutter(seed, K, F), toy_clutter.ToyClutter(seed, K, F)
+  toy_clutter.run(reference, worlds[0], 3)
+  toy_clutter.run(agent, worlds[1], 3)
+  features, types = worlds[1].candidates()
+  bad = np.array(features, np.float64)
+  k, j = int(rng.integers(K)), int(rng.integers(F))
+  bad[k, j] = _non_finite(rng)
+  mask = np.ones(K, bool)
+  mask[k] = bool(rng.integers(2))
+  mask[(k + 1) % K] = True
+  with pytest.raises(ValueError, match=rf"features\[{k}, {j}\] \(candidate {k}\) is .*finite"):
+    agent.choose(bad, types, mask)
+  assert agent.t == 3
+  actions = [agent.choose(features, types), reference.choose(*worlds[0].candidates())]
+  assert actions[0] == actions[1]
+  for env, a, action in zip(worlds, (agent, reference), actions):
+    a.observe(*env.step(action))
+  _same_history(agent, reference)
+  assert kr.KernelRLAgent.load(tmp_path / "a.npz").t == 4
+
+
+def test_from_history_refuses_non_finite_features_and_rewards(rng):
+  env = toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F)
+  recorded = kr.KernelRLAgent(**AGENT)
+  toy_clutter.run(recorded, env, 5)
+  for name in ("features", "rewards"):
+    history = recorded.history()
+    bad = history[name].astype(np.float64)
+    index = tuple(int(rng.integers(n)) for n in bad.shape)
+    bad[index] = _non_finite(rng)
+    history[name] = bad
+    with pytest.raises(ValueError, match=rf"history\['{name}'\]\[{', '.join(map(str, index))}\] is"):
+      kr.KernelRLAgent.from_history(history, **AGENT)
