@@ -21,9 +21,12 @@ EXIT_INTERRUPTED = 130
 
 
 def resume_command(argv: Sequence[str], flag: str = "--resume") -> str:
-  """The command line `argv` (sys.argv) as a shell command that resumes: `python <argv> --resume`."""
+  """The command line `argv` (sys.argv) as a shell command that resumes: `<this interpreter> <argv> --resume`.
+
+  The interpreter is this process's own (`sys.executable`), so that the command works as printed
+  whether or not the virtual environment that runs it is activated."""
   args = [a for a in argv[1:] if a not in (flag, "--no-" + flag[2:])]
-  return shlex.join(["python", argv[0], *args, flag])
+  return shlex.join([sys.executable, argv[0], *args, flag])
 
 
 def run_interruptibly(work: Callable[[], Any], on_interrupt: Callable[[], str]) -> Any:

@@ -68,7 +68,7 @@ def _interrupt_message(stderr: str, out: pathlib.Path, args: list[str]) -> None:
   assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr[-3000:]
   assert f"Interrupted: {out} keeps every chunk finished so far. Resume it with:" in stderr, stderr[-3000:]
   command = stderr.strip().splitlines()[-1].strip()
-  assert command == shlex.join(["python", *args, "--resume"]), command
+  assert command == shlex.join([sys.executable, *args, "--resume"]), command
 
 
 def _ctrl_c_heard() -> None:
