@@ -5,19 +5,46 @@ renames it onto `path` (`os.replace`, atomic on POSIX and Windows) and fsyncs th
 the rename itself survives a power cut: a kill at any moment leaves either the previous file or the
 new one, never a torn one, and no temporary file. The file gets the mode `open` would give it (0666
 less the umask). `write_json` and `write_npz` are the two formats the project writes through it.
+
+A file that still cannot be read back (a copy cut short, a disk error, another program's file) is a
+`CorruptFileError` naming it and what to do, never a bare zip, zlib or pickle error: read it inside
+`with reading(path, what, advice):`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
 import secrets
-from typing import Any, Callable
+import zipfile
+import zlib
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
-__all__ = ["atomic_write", "write_json", "write_npz"]
+__all__ = ["CorruptFileError", "atomic_write", "reading", "write_json", "write_npz"]
+
+
+class CorruptFileError(ValueError):
+  """A file that cannot be read as what it should be; the message names it and what to do."""
+
+
+@contextlib.contextmanager
+def reading(path: str | os.PathLike, what: str, advice: str) -> Iterator[None]:
+  """Turns the errors of reading a damaged `path` as `what` into a CorruptFileError naming it and
+  ending in `advice` (numpy's hint to pass allow_pickle=True is wrong for our files: they hold no
+  objects, so one that asks is not ours). A missing file stays a FileNotFoundError."""
+  try:
+    yield
+  except (FileNotFoundError, CorruptFileError):
+    raise
+  except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError, TypeError) as e:
+    if isinstance(e, ValueError) and "allow_pickle" in str(e):
+      e = ValueError("it holds Python objects, which no file of ours does")
+    raise CorruptFileError(f"{path} cannot be read as {what} ({type(e).__name__}: {e}): it is damaged "
+                           f"(a truncated copy?) or not one. {advice}") from None
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> None:

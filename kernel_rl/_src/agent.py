@@ -32,6 +32,9 @@ _FLUSH_BATCH = 512
 # Bound on ||V - V*|| of the lists engine's sweeps and of the sparse engine's lazy value iteration.
 _VALUE_TOL = 1e-6
 _FIELDS = ("features", "types", "candidate_mask", "executed", "rewards", "terminal", "sequence")
+# An agent file is written atomically after every step, so a damaged one was damaged afterwards.
+_DAMAGED_ADVICE = ("Restore it from a copy, or move it aside to start afresh (KernelRLAgent.resume starts "
+                   "a new agent where there is no file): the steps it recorded are lost.")
 
 
 def _capacity_for(rows: int, initial: int) -> int:
@@ -464,11 +467,18 @@ class KernelRLAgent:
 
   @classmethod
   def load(cls, path: str | os.PathLike, *, keep_saving: bool = True) -> "KernelRLAgent":
-    """Restores an agent saved by `save`; it saves back to `path` unless keep_saving is False."""
-    with np.load(os.fspath(path), allow_pickle=False) as data:
-      meta = json.loads(str(data["meta"]))
-      if meta.get("format") != _FORMAT:
-        raise ValueError(f"{path} is not a kernel_rl agent file (format {meta.get('format')!r}).")
+    """Restores an agent saved by `save`; it saves back to `path` unless keep_saving is False.
+
+    Raises:
+      atomicio.CorruptFileError: naming `path`, if it is damaged or not an agent file.
+    """
+    with atomicio.reading(path, "a kernel_rl agent", _DAMAGED_ADVICE):
+      with np.load(os.fspath(path), allow_pickle=False) as data:
+        arrays = {name: data[name] for name in data.files}  # every member read: its CRC-32 checked
+      meta = json.loads(str(arrays["meta"]))
+      form = meta.get("format") if isinstance(meta, dict) else None
+      if form != _FORMAT:
+        raise atomicio.CorruptFileError(f"{path} is not a kernel_rl agent file (format {form!r}).")
       # files written before these settings existed searched with the paper's "empirical" target
       # and decided on the dense kernel
       config = dict(dict(cv_target="empirical", engine="dense", max_neighbours=512,
@@ -476,14 +486,15 @@ class KernelRLAgent:
                          max_column=8192, projection_dim=32),
                     **meta["config"])
       agent = cls(**{key: config[key] for key in _CONFIG_KEYS},
-                  eps=data["eps"], path=path if keep_saving else None)
+                  eps=arrays["eps"], path=path if keep_saving else None)
       t = int(meta["t"])
-      history = {name: data[name] for name in _FIELDS}
-      values = data["values"] if "values" in data else None
-      agent._allocate(_capacity_for(t + 1, agent.config["initial_capacity"]), history, t, values)
+      history = {name: arrays[name] for name in _FIELDS}
+      agent._allocate(_capacity_for(t + 1, agent.config["initial_capacity"]), history, t,
+                      arrays.get("values"))
       agent.last_retune = int(meta.get("last_retune", t))
-      if "search_values" in data and data["search_values"].shape == agent._search_values_shape():
-        agent._search_values = jnp.asarray(data["search_values"])
+      search_values = arrays.get("search_values")
+      if search_values is not None and search_values.shape == agent._search_values_shape():
+        agent._search_values = jnp.asarray(search_values)
     return agent
 
   @classmethod

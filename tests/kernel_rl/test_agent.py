@@ -4,11 +4,13 @@ import os
 import subprocess
 import sys
 import textwrap
+import zipfile
 
 import jax
 import numpy as np
 import pytest
 
+import atomicio
 import kernel_rl as kr
 import kernel_rl_reference as ref
 import toy_clutter
@@ -297,3 +299,42 @@ def test_from_history_refuses_non_finite_features_and_rewards(rng):
     history[name] = bad
     with pytest.raises(ValueError, match=rf"history\['{name}'\]\[{', '.join(map(str, index))}\] is"):
       kr.KernelRLAgent.from_history(history, **AGENT)
+
+
+def _damaged_copies(path, tmp_path, rng):
+  """Copies of the .npz at `path` as files get damaged: cut short at a random byte, random noise,
+  and bytes flipped inside its largest array (the zip's CRC-32 finds them)."""
+  data = path.read_bytes()
+  with zipfile.ZipFile(path) as z:
+    member = max(z.infolist(), key=lambda i: i.compress_size)
+  start = member.header_offset + 30 + len(member.filename.encode()) + len(member.extra)
+  flipped = bytearray(data)
+  for i in rng.integers(start, start + member.compress_size, 4):
+    flipped[i] ^= 0xFF
+  copies = {"truncated": data[:int(rng.integers(1, len(data) - 1))], "noise": rng.bytes(len(data)),
+            "flipped": bytes(flipped)}
+  out = {}
+  for name, content in copies.items():
+    out[name] = tmp_path / f"{name}.agent.npz"
+    out[name].write_bytes(content)
+  return out
+
+
+def test_damaged_agent_file_is_named_with_what_to_do(rng, tmp_path):
+  """Issue 35, item 2: load and resume on a damaged .agent.npz raised a bare BadZipFile or zlib
+  error naming neither the file nor a remedy; the project's CorruptFileError (atomicio) does both."""
+  path = tmp_path / "run.agent.npz"
+  saved = kr.KernelRLAgent(**AGENT, path=path)
+  toy_clutter.run(saved, toy_clutter.ToyClutter(int(rng.integers(1 << 30)), K, F), 4)
+  for kind, damaged in _damaged_copies(path, tmp_path, rng).items():
+    for read in (kr.KernelRLAgent.load, kr.KernelRLAgent.resume):
+      with pytest.raises(atomicio.CorruptFileError) as e:
+        read(damaged)
+      message = str(e.value)
+      assert str(damaged) in message and "move it aside" in message, (kind, message)
+      assert "allow_pickle" not in message
+  np.savez(tmp_path / "pickled.npz", meta=np.asarray('{"format": "kernel_rl.agent/1"}'),
+           eps=np.array([None], dtype=object))
+  with pytest.raises(atomicio.CorruptFileError, match="pickled.npz.*Python objects"):
+    kr.KernelRLAgent.load(tmp_path / "pickled.npz")
+  _same_history(kr.KernelRLAgent.load(path), saved)  # the undamaged file still loads
