@@ -18,23 +18,16 @@ relabel) another run's checkpoint.
 from __future__ import annotations
 
 import dataclasses
-import errno
-import fcntl
 import json
-import os
 import pathlib
-import socket
-import sys
 from typing import Any
 
+from atomicio import lock
 from ppo import checkpoint
 
-LOCK_NAME = ".lock"
+LOCK_NAME = lock.LOCK_NAME
 CHECKPOINT_NAME = "checkpoint.npz"
-
-
-class OutputInUseError(RuntimeError):
-  """Another process holds the output folder."""
+OutputInUseError = lock.FolderInUseError  # another process holds the output folder
 
 
 @dataclasses.dataclass
@@ -43,18 +36,16 @@ class RunDir:
 
   path: pathlib.Path
   resuming: bool
-  _fd: int | None = None
+  _lock: lock.FolderLock | None = None
 
   @property
   def released(self) -> bool:
-    return self._fd is None
+    return self._lock is None or self._lock.released
 
   def release(self) -> None:
     """Lets another process take the folder (also done by the OS when this process ends)."""
-    if self._fd is not None:
-      fcntl.flock(self._fd, fcntl.LOCK_UN)
-      os.close(self._fd)
-      self._fd = None
+    if self._lock is not None:
+      self._lock.release()
 
 
 def claim(out: pathlib.Path, resume: bool, run_config: dict[str, Any], num_chunks: int) -> RunDir:
@@ -73,32 +64,17 @@ def claim(out: pathlib.Path, resume: bool, run_config: dict[str, Any], num_chunk
     raise NotADirectoryError(f"--out {out} is a file, not a folder: choose another --out")
   try:
     out.mkdir(parents=True, exist_ok=True)
-    fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    held = lock.hold(out)  # OutputInUseError at once if another process holds it
   except OSError as e:
     raise PermissionError(f"--out {out} cannot be written ({e.strerror}): choose a folder you can write, "
                           f"or fix its permissions") from None
-  run = RunDir(out, resuming=False, _fd=fd)
+  run = RunDir(out, resuming=False, _lock=held)
   try:
-    _lock(fd, out)
     run.resuming = _check_checkpoint(out, resume, run_config, num_chunks)
   except BaseException:
     run.release()
     raise
   return run
-
-
-def _lock(fd: int, out: pathlib.Path) -> None:
-  try:
-    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-  except OSError as e:
-    if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-      raise
-    holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "unknown"
-    raise OutputInUseError(f"--out {out} is in use by another process ({holder}): two runs in one folder "
-                           f"would mix their files. Wait for it to end, or choose another --out") from None
-  holder = f"pid {os.getpid()} on {socket.gethostname()}: {' '.join(sys.argv)}".encode()
-  os.ftruncate(fd, 0)
-  os.pwrite(fd, holder, 0)
 
 
 def _check_checkpoint(out: pathlib.Path, resume: bool, run_config: dict[str, Any], num_chunks: int) -> bool:
