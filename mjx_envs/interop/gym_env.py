@@ -87,7 +87,9 @@ class GymEnv(gymnasium.Env):
     """One control step -> (obs [D], reward, terminated, truncated, info with the metrics)."""
     if self._state is None:
       raise RuntimeError("call reset() before step()")
-    action = jnp.asarray(np.asarray(action, np.float32).reshape(self.action_space.shape))
+    action = np.asarray(action, np.float32)
+    mjx_envs.check_action(action, self.task.action_size)  # as the core env: no reshaping of (2, 4) to (8,)
+    action = jnp.asarray(action)
     self._state = s = self._step(self._state, action)
     obs, reward, done, truncated, metrics = jax.device_get(
         (s.obs, s.reward, s.done, s.truncated, s.metrics))
@@ -156,7 +158,11 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
     [num_envs]; finished envs restart as `autoreset_mode` says (see the module docstring)."""
     if self._state is None:
       raise RuntimeError("call reset() before step()")
-    actions = jnp.asarray(np.asarray(actions, np.float32).reshape(self.action_space.shape))
+    actions = np.asarray(actions, np.float32)
+    if actions.shape != self.action_space.shape:  # never reshaped: a flat or transposed batch is a mistake
+      raise ValueError(f"actions must have shape {self.action_space.shape} (num_envs, action_size), "
+                       f"got {actions.shape}")
+    actions = jnp.asarray(actions)
     resetting = self._resetting.copy()
     if self.autoreset_mode == AutoresetMode.SAME_STEP:
       self._state = self._step(self._state, actions)

@@ -194,3 +194,43 @@ def test_gymnasium_vector_wrappers_take_the_vector_env():
   assert np.isfinite(obs).all()
   with pytest.raises(ValueError, match="autoreset_mode must be"):
     GymVectorEnv("point_reach", 3, autoreset_mode="Disabled")
+
+
+def _other_shapes(shape, rng):
+  """Shapes with as many entries as `shape` but not `shape` (what a reshape would silently accept)."""
+  size = int(np.prod(shape))
+  shapes = {(size,), (1, size), (size, 1), (1,) + tuple(shape), tuple(shape) + (1,), tuple(shape)[::-1]}
+  shapes.discard(tuple(shape))
+  return [s for s in sorted(shapes) if rng.random() < 0.8] or [(1, size)]
+
+
+def test_gym_env_refuses_an_action_of_another_shape(rng):
+  """Issue 35, item 3: GymEnv.step flattened (2, 4) and (1, 8) actions, which the core env refuses;
+  the refused step leaves the episode where it was (the next step matches the NumPy model)."""
+  panda = GymEnv("reach_random_cube", backend="native")
+  panda.reset(seed=0)
+  for shape in ((2, 4), (1, 8), (8, 1)):
+    with pytest.raises(ValueError, match=r"action must have shape \(8,\)"):
+      panda.step(np.zeros(shape, np.float32))
+  env = GymEnv("point_reach", **OPTIONS)
+  obs, _ = env.reset(seed=int(rng.integers(2**31)))
+  for shape in _other_shapes((2,), rng):
+    with pytest.raises(ValueError, match=rf"action must have shape \(2,\), got \({shape[0]},"):
+      env.step(rng.uniform(-1, 1, shape).astype(np.float32))
+  action = rng.uniform(-1, 1, 2).astype(np.float32)
+  want_obs, _, _ = point_reach_step(obs, action)
+  np.testing.assert_allclose(env.step(action)[0], want_obs, atol=1e-5)
+
+
+@pytest.mark.parametrize("mode", [gymnasium.vector.AutoresetMode.SAME_STEP, gymnasium.vector.AutoresetMode.NEXT_STEP])
+def test_vector_env_refuses_actions_of_another_shape(rng, mode):
+  num_envs = int(rng.integers(2, 5))
+  venv = GymVectorEnv("point_reach", num_envs, autoreset_mode=mode, **OPTIONS)
+  obs, _ = venv.reset(seed=int(rng.integers(2**31)))
+  for shape in _other_shapes((num_envs, 2), rng):
+    with pytest.raises(ValueError, match=rf"actions must have shape \({num_envs}, 2\) \(num_envs, action_size\)"):
+      venv.step(np.zeros(shape, np.float32))
+  action = rng.uniform(-1, 1, (num_envs, 2)).astype(np.float32)
+  want_obs, _, _ = point_reach_step(obs, action)
+  obs, _, terminated, truncated, _ = venv.step(action)
+  np.testing.assert_allclose(obs[~(terminated | truncated)], want_obs[~(terminated | truncated)], atol=1e-5)
