@@ -47,7 +47,7 @@ import numpy as np
 import tyro
 
 import mjx_envs
-from ppo import checkpoint, event_log, plots, run_dir, sharding, transfer
+from ppo import checkpoint, event_log, memory, plots, run_dir, sharding, transfer
 from ppo.evaluate import Policy, run_statistics
 from ppo.evaluate import load as load_policy
 from ppo.evaluate import save as save_policy
@@ -243,7 +243,8 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
   its evaluation, side by side in two threads, from abstract inputs; nothing runs on the device.
 
   Raises:
-    ValueError: on a bad grid, task option or PPO setting, or a checkpoint that is not this run's.
+    ValueError: on a bad grid, task option or PPO setting, a checkpoint that is not this run's, or a
+      sweep whose memory estimate exceeds the device's (`ppo.memory`).
     And what `ppo.run_dir.claim` raises for an output folder that cannot be used.
   """
   tic = time.perf_counter()
@@ -263,6 +264,7 @@ def prepare_sweep(cfg: SweepConfig) -> PreparedSweep:
     # The inputs as `run_sweep` will pass them: leaves [padded_runs, ...] split over the mesh.
     keys, hparams = layout.abstract(_run_inputs(grid))
     state = layout.abstract(jax.eval_shape(init, keys, hparams))
+    memory.check_sweep(env, trainer, layout.mesh, state)  # refuses what cannot fit, before the compile
     evaluate = None
     if cfg.eval_episodes > 0:
       evaluate = sharding.parallel(
