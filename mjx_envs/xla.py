@@ -19,12 +19,15 @@ CPU used for 40 min. jaxlib 0.11.1+ builds leave that path out. So for jaxlib < 
 
 XLA reads ``XLA_FLAGS`` when its backend first initialises, so call :func:`configure_cpu` before the
 first JAX computation (importing jax is fine). Scripts, benchmarks and the test configuration do this;
-library code never mutates the environment on import.
+library code never mutates the environment on import. It also turns on JAX's persistent compilation cache
+(`mjx_envs.compile_cache`: on every platform, so that GPU launches of the same scripts get it too).
 """
 
 from __future__ import annotations
 
 import os
+
+from mjx_envs import compile_cache
 
 CPU_XLA_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
@@ -63,6 +66,8 @@ def configure_cpu(num_devices: int | None = None) -> str:
   """Appends the CPU XLA flags (and optionally a host device count) to ``XLA_FLAGS``; with jaxlib < 0.11
   also sets ``PJRT_NPROC`` (unless set) to avoid its LAPACK deadlock.
 
+  Also turns on the persistent compilation cache (`mjx_envs.compile_cache.configure`).
+
   Args:
     num_devices: if given, expose this many CPU devices (for sharded sweeps on one host).
 
@@ -91,4 +96,5 @@ def configure_cpu(num_devices: int | None = None) -> str:
   host_devices = max([int(f.split("=")[1]) for f in flags if f.startswith(DEVICE_COUNT_FLAG + "=")] or [1])
   if _jaxlib_version() < (0, 11) and "PJRT_NPROC" not in os.environ:
     os.environ["PJRT_NPROC"] = str(max(os.cpu_count() or 1, POOL_THREADS_PER_DEVICE * host_devices))
+  compile_cache.configure()
   return os.environ["XLA_FLAGS"]

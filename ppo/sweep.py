@@ -47,6 +47,7 @@ import numpy as np
 import tyro
 
 import mjx_envs
+from mjx_envs import compile_cache
 from ppo import checkpoint, event_log, memory, plots, run_dir, sharding, transfer
 from ppo.evaluate import Policy, run_statistics
 from ppo.evaluate import load as load_policy
@@ -532,6 +533,7 @@ def _config_record(prepared: PreparedSweep) -> dict[str, Any]:
           "processes": jax.process_count(),
           "padded_runs": layout.padded_runs,
       },
+      "compile_cache": compile_cache.current_dir(),  # None: off (mjx_envs.compile_cache)
   }
 
 

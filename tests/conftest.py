@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 
 import mjx_envs
+from mjx_envs import compile_cache
 
+# Tests never read or fill the user's compile cache (the scripts they start inherit this); the cache's own
+# tests point it at a tmp folder.
+os.environ[compile_cache.ENV_VAR] = compile_cache.OFF
 mjx_envs.configure_cpu()
 
 
