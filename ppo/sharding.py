@@ -75,14 +75,24 @@ class RunLayout:
     return jax.tree.map(lambda x: x[: self.num_runs], multihost_utils.process_allgather(tree, tiled=True))
 
 
+def check_device_count(num_devices: int) -> None:
+  """Raises ValueError naming `devices` unless it is 0 (every visible device) or a count >= 1; needs no
+  JAX backend, so that a script checks it before it sets XLA's host device count from it."""
+  if isinstance(num_devices, bool) or not isinstance(num_devices, int) or num_devices < 0:
+    raise ValueError(f"devices={num_devices!r}: must be 0 (every visible device) or a device count >= 1 "
+                     "(the first N devices; on CPU, scripts/sweep.py --devices N makes N host devices)")
+
+
 def run_mesh(num_devices: int = 0) -> Mesh:
   """A 1-D mesh over the first `num_devices` of `jax.devices()` (0 = all of them, of every process).
 
   Raises:
-    ValueError: if more devices are asked for than there are, or a subset in a multi-process run.
+    ValueError: if `num_devices` is negative, more devices are asked for than there are, or a subset in a
+      multi-process run.
   """
+  check_device_count(num_devices)
   devices = jax.devices()
-  if num_devices < 0 or num_devices > len(devices):
+  if num_devices > len(devices):
     raise ValueError(
         f"devices={num_devices}, but {len(devices)} {devices[0].platform} device(s) are visible "
         "(0 uses all; on CPU, scripts/sweep.py --devices N makes N host devices)"

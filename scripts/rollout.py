@@ -25,7 +25,15 @@ class Args:
   """Physics backend: 'mjx' (MJX in the jitted program) or 'native' (MuJoCo's C engine, CPU)."""
 
 
+def check_args(args: Args) -> None:
+  """Raises ValueError naming the flag for a count that is not >= 1 (before anything compiles)."""
+  for flag, value in (("--steps", args.steps), ("--num-envs", args.num_envs)):
+    if value < 1:
+      raise ValueError(f"{flag} must be >= 1, got {value}")
+
+
 def main(args: Args) -> None:
+  check_args(args)
   import mjx_envs  # pylint: disable=import-outside-toplevel
 
   mjx_envs.configure_cpu()

@@ -22,7 +22,7 @@ import tyro
 
 import mjx_envs
 import ppo
-from ppo import interrupt
+from ppo import interrupt, sharding
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +31,8 @@ class Launch:
 
   distributed: bool = False
   """Call jax.distributed.initialize() first: every host runs the same command, the runs are split over
-  the devices of all of them, and process 0 writes the files. SLURM, Open MPI and Cloud TPU are detected;
+  the devices of all of them, and process 0 writes the files. On backend warp, start one process per GPU:
+  each trains its share of the runs in --out/processes/<k>, and process 0 merges them (ppo.multiprocess). SLURM, Open MPI and Cloud TPU are detected;
   elsewhere give the three flags below (the address also from JAX_COORDINATOR_ADDRESS)."""
   coordinator_address: str | None = None
   """host:port of process 0, reachable from every host."""
@@ -50,6 +51,7 @@ class Args:
 def main() -> None:
   args = tyro.cli(Args)
   cfg, launch = args.sweep, args.launch
+  sharding.check_device_count(cfg.devices)  # before XLA is told a host device count from it
   mjx_envs.configure_cpu(cfg.devices or None)  # before the first JAX computation
   import jax  # pylint: disable=import-outside-toplevel
 

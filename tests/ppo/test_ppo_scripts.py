@@ -141,3 +141,31 @@ def test_ctrl_c_while_training_keeps_the_chunks_and_its_resume_command_completes
   with np.load(out / "metrics.npz") as m:
     np.testing.assert_array_equal(m["charts/env_steps"][0, 0], 80 * np.arange(1, 13))
   assert (out / "summary.json").exists()
+
+
+def _script_module(script: str):
+  import importlib.util  # pylint: disable=import-outside-toplevel
+  spec = importlib.util.spec_from_file_location(pathlib.Path(script).stem + "_script", ROOT / script)
+  module = importlib.util.module_from_spec(spec)
+  sys.modules[spec.name] = module  # dataclasses look their module up
+  spec.loader.exec_module(module)
+  return module
+
+
+@pytest.mark.parametrize("flag, field", [("--steps", "steps"), ("--num-envs", "num_envs")])
+def test_rollout_refuses_a_count_below_one_naming_the_flag(flag, field, rng, monkeypatch):
+  """--steps 0 printed nan and exited 0, --steps -3 failed in MLIR; both now name the flag, before JAX."""
+  rollout = _script_module("scripts/rollout.py")
+  monkeypatch.setattr(rollout.time, "perf_counter", lambda: pytest.fail("the rollout ran"))
+  for value in (0, -int(rng.integers(1, 1000))):
+    with pytest.raises(ValueError, match=f"{flag} must be >= 1, got {value}"):
+      rollout.main(rollout.Args(task="point_reach", **{field: value}))
+
+
+def test_sweep_cli_refuses_negative_devices_before_jax_starts(rng):
+  """--devices -1 reached XLA as a host device count ('Unable to initialize backend cpu: vector::reserve')."""
+  devices = -int(rng.integers(1, 100))
+  result = _cli("scripts/sweep.py", "--devices", str(devices), "--out", os.devnull, timeout=120)
+  assert result.returncode != 0
+  assert f"devices={devices}: must be 0 (every visible device) or a device count >= 1" in result.stderr
+  assert "Unable to initialize backend" not in result.stderr
