@@ -59,7 +59,8 @@ _DEFAULT = HParams()
 SWEPT = {"learning_rate": "learning_rates", "ent_coef": "ent_coefs", "clip_range": "clip_ranges"}
 EVAL_SEED = 12345  # seed of the fresh evaluation episodes (as scripts/evaluate.py)
 FINAL_FRACTION = 0.1  # final_* statistics pool the episodes of the last 10 % of updates
-LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard")  # how to run, not what: may differ on resume
+LAUNCH_FIELDS = ("out", "devices", "train_seconds", "tensorboard", "target_success",
+                 "check_every")  # how to run, not what: may differ on resume
 
 TaskOptions = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpec(
     nargs=1, metavar="JSON", instance_from_str=lambda args: mjx_envs.options.from_json(args[0]),
@@ -97,6 +98,11 @@ class SweepConfig:
   train_seconds: float = 0.0
   """Wall-clock budget for training (0 = none): after the chunk that crosses it, training stops short
   of `total_steps`; the metrics, summary and evaluation then cover the steps actually done."""
+  target_success: float | None = None
+  """Stop once every run's deterministic success rate on `eval_episodes` fresh episodes (new ones at each
+  check) reaches this, checked every `check_every` chunks (None = train to `total_steps`, which caps it)."""
+  check_every: int = 1
+  """Chunks between two checks of `target_success`."""
   devices: int = 0
   """Devices to spread the runs over: 0 = every visible device (of every process under jax.distributed),
   N = the first N; a run count they do not divide is padded with repeated runs whose outputs are dropped.
@@ -162,6 +168,10 @@ def build_grid(cfg: SweepConfig) -> Grid:
     raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes}")
   if cfg.train_seconds < 0:
     raise ValueError(f"train_seconds must be >= 0, got {cfg.train_seconds}")
+  if cfg.target_success is not None and cfg.eval_episodes < 1:
+    raise ValueError(f"target_success={cfg.target_success} is checked on fresh episodes: give eval_episodes >= 1")
+  if cfg.check_every < 1:
+    raise ValueError(f"check_every must be >= 1 chunk, got {cfg.check_every}")
   configs = [dict(zip(swept, combo)) for combo in itertools.product(*swept.values())]
   grid = [cfg.hparams.replace(**c) for c in configs]
   for hparams in grid:
@@ -213,6 +223,7 @@ class SweepResult:
   metrics: dict[str, np.ndarray]  # [C, S, U]
   compile_seconds: float  # building and compiling the programs (0 when cached) and init / loading
   run_seconds: float
+  checks: list[dict[str, Any]] = dataclasses.field(default_factory=list)  # target_success checks, in order
 
 
 @dataclasses.dataclass
@@ -359,7 +370,7 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
   compiled, evaluate = prepared.run_chunk, prepared.evaluate
   eval_keys = evaluate and layout.shard(np.broadcast_to(jax.random.PRNGKey(EVAL_SEED), (layout.num_runs, 2)))
 
-  run_seconds = 0.0
+  run_seconds, checks = 0.0, []
   run_steps = trainer.updates_per_chunk * trainer.steps_per_update
   events = None
   if cfg.tensorboard and writer:  # rewritten from the history this session starts from
@@ -386,6 +397,19 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
         bar.advance(run_steps * math.prod(shape), seconds, metrics)
         if on_chunk is not None:
           on_chunk(chunk + 1)
+        if cfg.target_success is not None and ((chunk + 1) % cfg.check_every == 0 or chunk + 1 == trainer.num_chunks):
+          tic = time.perf_counter()
+          keys = layout.shard(np.broadcast_to(jax.random.fold_in(jax.random.PRNGKey(EVAL_SEED), chunk + 1),
+                                              (layout.num_runs, 2)))
+          success = layout.gather(evaluate(state.params, state.obs_stats, keys))["success_rate"]
+          run_seconds += time.perf_counter() - tic
+          checks.append({"chunks": chunk + 1, "env_steps": int(np.max(metrics["charts/env_steps"])),
+                         "success_rate": [float(x) for x in success], "time": time.time(),
+                         "run_seconds": run_seconds})
+          if min(success) >= cfg.target_success:
+            print(f"{cfg.task}: target_success={cfg.target_success:g} reached after {chunk + 1} of "
+                  f"{trainer.num_chunks} chunks; stopping", flush=True)
+            break
         if cfg.train_seconds and run_seconds >= cfg.train_seconds and chunk + 1 < trainer.num_chunks:
           print(f"{cfg.task}: train_seconds={cfg.train_seconds:g} reached after {chunk + 1} of "
                 f"{trainer.num_chunks} chunks; stopping early", flush=True)
@@ -408,7 +432,7 @@ def _train(prepared: PreparedSweep, progress: bool, on_chunk: Callable[[int], No
     checkpoint.write_json(out / "summary.json", summary)
     _save_best_policy(out / "best_policy.msgpack", host_state, history, summary, grid, cfg, prepared)
     plots.plot_curves(history, grid.labels, out / "curves.png", title=cfg.task)
-  return SweepResult(summary, history, compile_seconds, run_seconds)
+  return SweepResult(summary, history, compile_seconds, run_seconds, checks)
 
 
 def check_physics(metrics: dict[str, np.ndarray], env: Any) -> None:
