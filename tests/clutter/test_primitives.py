@@ -95,3 +95,40 @@ def test_wall_groups_join_touching_walls():
   scene = clutter.build((), walls)
   group = clutter.wall_groups(scene)
   assert group[0] == group[1] == group[3] != group[2]
+
+
+def _top(shape):
+  return 2 * (shape.size[2] if shape.kind == "box" else shape.size[0])
+
+
+def test_a_blocked_grasp_leaves_the_objects_in_place():
+  """A grasp across the depth of either object of a corridor scene (the paper's family) lands a
+  finger on the other object: it is abandoned (`grasp_blocked`), earns 0, and moves no object by
+  more than 5 mm. Before issue #36 the fast descent kicked the neighbour (27 of 40 such grasps
+  moved one by more than 5 mm, a pipe by up to 6.7 cm)."""
+  rng = np.random.default_rng()
+  moved = []
+  for _ in range(3):
+    scene = clutter.random_corridor(np.random.default_rng(int(rng.integers(1 << 31))))
+    ex = pr.Executor(scene)
+    ex.reset()
+    start, state = ex.object_positions(), ex.state()
+    for i, shape in enumerate(scene.objects):
+      ex.set_state(state)
+      # centred to +-3 mm, closing along x (across the object's depth) to +-5 degrees
+      point = (*(start[i, :2] + rng.uniform(-0.003, 0.003, 2)), _top(shape))
+      assert ex.grasp(pr.Grasp(point, float(np.deg2rad(rng.uniform(-5, 5))))) == 0.0
+      assert ex.grasp_blocked
+      moved.append(np.max(np.linalg.norm(ex.object_positions() - start, axis=1)))
+  assert max(moved) < 0.005, np.round(np.array(moved) * 1000, 1)
+
+
+def test_the_blocked_grasp_of_before_issue_36_is_kept_as_an_option():
+  """abandon_blocked=False keeps the old primitive (for the ablation of the world's premises): its
+  fast descent onto the paper scene's box kicks the pipe away by more than 5 mm."""
+  ex = pr.Executor(clutter.paper_scene(), abandon_blocked=False)
+  ex.reset()
+  start = ex.object_positions()
+  assert ex.grasp(pr.Grasp((*start[0, :2], 0.06), np.pi)) == 0.0
+  assert ex.grasp_blocked
+  assert np.linalg.norm(ex.object_positions()[1] - start[1]) > 0.005
