@@ -40,7 +40,7 @@ class RenderConfig:
   height: int = 480
   """Frame height [px]."""
   camera: str = "front"
-  """A camera of the scene: 'front' or 'top'."""
+  """A named camera of the task's model (the Panda scene's: 'front', 'top'; a wrong name lists them)."""
 
 
 def headless_gl_platform() -> str | None:
@@ -52,6 +52,14 @@ def headless_gl_platform() -> str | None:
     if ctypes.util.find_library(library):
       return platform
   return None
+
+
+def check_size(cfg: RenderConfig) -> None:
+  """Raises ValueError naming --width / --height below 1 px (the larger limit, the OpenGL platform's
+  offscreen buffer, is `mjx_envs.render.check_frame`'s, once the model is made)."""
+  for flag, size in (("--width", cfg.width), ("--height", cfg.height)):
+    if size < 1:
+      raise ValueError(f"{flag} must be >= 1 px, got {size}")
 
 
 def main(cfg: RenderConfig) -> None:
@@ -67,6 +75,8 @@ def main(cfg: RenderConfig) -> None:
   import ppo  # pylint: disable=import-outside-toplevel
   from mjx_envs import render, scripted  # pylint: disable=import-outside-toplevel
 
+  check_size(cfg)
+  render.check_video_path(cfg.out)  # before the episode: a missing extra is not found after it
   if cfg.policy in ("scripted", "random"):
     env = mjx_envs.make(cfg.task, backend=cfg.backend)
     if cfg.policy == "scripted":
