@@ -13,12 +13,13 @@ Options are a mapping everywhere in the library; only a command line spells them
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import json
 import numbers
 import types
 import typing
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 
 def typed(config_cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
@@ -44,6 +45,13 @@ def from_json(text: str, what: str = "task options") -> dict[str, Any]:
   if not isinstance(value, dict):
     raise ValueError(f"{what} must be a JSON object, got {text!r}")
   return value
+
+
+def closest(name: str, choices: Sequence[str]) -> str | None:
+  """The one of `choices` that a misspelt `name` most likely meant (difflib's closest match with a
+  similarity ratio of at least 0.6), or None if none is that close."""
+  matches = difflib.get_close_matches(name, choices, n=1)
+  return matches[0] if matches else None
 
 
 def require(config: Any, field: str, ok: Callable[[Any], bool], requirement: str) -> None:

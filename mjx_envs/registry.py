@@ -41,8 +41,11 @@ def default_config(name: str, **overrides):
   fields = {f.name for f in dataclasses.fields(config_cls)}
   unknown = sorted(set(overrides) - fields)
   if unknown:
+    closest = {u: options.closest(u, sorted(fields)) for u in unknown}
+    meant = [f"{m!r} for {u!r}" for u, m in closest.items() if m is not None]
+    hint = f"; did you mean {', '.join(meant)}?" if meant else ";"
     raise ValueError(
-        f"unknown option(s) {unknown} for task {name!r}; valid options: {sorted(fields)}"
+        f"unknown option(s) {unknown} for task {name!r}{hint} valid options: {sorted(fields)}"
     )
   config = dataclasses.replace(config_cls(), **options.typed(config_cls, overrides))
   if hasattr(config, "validate"):
@@ -68,5 +71,7 @@ def make_for_worlds(name: str, worlds: int, **overrides) -> Env:
 
 def _lookup(name: str):
   if name not in _REGISTRY:
-    raise ValueError(f"unknown task {name!r}; registered tasks: {registered()}")
+    meant = options.closest(name, registered())
+    hint = f"; did you mean {meant!r}?" if meant else ";"
+    raise ValueError(f"unknown task {name!r}{hint} registered tasks: {registered()}")
   return _REGISTRY[name]

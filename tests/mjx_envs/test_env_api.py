@@ -1,5 +1,6 @@
 """The functional env API: registry errors, jit(vmap(step)), and fresh random auto-resets."""
 
+import dataclasses
 import pathlib
 import subprocess
 import sys
@@ -22,6 +23,56 @@ def test_unknown_option_lists_the_valid_ones():
     mjx_envs.make("reach_random_cube", episode_lenght=10)
   with pytest.raises(ValueError, match="unknown option.*'episode_lenght'.*episode_length"):
     mjx_envs.default_config("reach_random_cube", episode_lenght=10)
+
+
+def _edit_distance(a: str, b: str) -> int:
+  """Levenshtein distance by the textbook dynamic programme (the reference for the suggestions)."""
+  row = list(range(len(b) + 1))
+  for i, ca in enumerate(a, 1):
+    prev, row[0] = row[0], i
+    for j, cb in enumerate(b, 1):
+      prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (ca != cb))
+  return row[-1]
+
+
+def _typos(names, rng, count):
+  """(typo, name) pairs: one random deletion, insertion, substitution or swap in a random name, kept
+  where that name is the only one within 2 edits of the typo (so that it is the one to suggest)."""
+  letters = "abcdefghijklmnopqrstuvwxyz_"
+  pairs = []
+  while len(pairs) < count:
+    name = names[int(rng.integers(len(names)))]
+    i = int(rng.integers(len(name) - 1))
+    c = letters[int(rng.integers(len(letters)))]
+    typo = [name[:i] + name[i + 1:], name[:i] + c + name[i:], name[:i] + c + name[i + 1:],
+            name[:i] + name[i + 1] + name[i] + name[i + 2:]][int(rng.integers(4))]
+    if typo != name and [n for n in names if _edit_distance(typo, n) <= 2] == [name]:
+      pairs.append((typo, name))
+  return pairs
+
+
+def test_a_misspelt_task_or_option_gets_a_suggestion(rng):
+  """Issue 35, item 4: the error lists every name and suggests the intended one; a name close to
+  none gets no suggestion."""
+  names = mjx_envs.registered()
+  for typo, name in _typos(names, rng, 8) + [("grasp_extration", "grasp_extraction")]:
+    with pytest.raises(ValueError) as e:
+      mjx_envs.make(typo)
+    message = str(e.value)
+    assert f"unknown task {typo!r}; did you mean {name!r}?" in message and str(names) in message, message
+  task = names[int(rng.integers(len(names)))]
+  fields = sorted(f.name for f in dataclasses.fields(type(mjx_envs.default_config(task))))
+  for typo, name in _typos(fields, rng, 8):
+    with pytest.raises(ValueError) as e:
+      mjx_envs.default_config(task, **{typo: 1})
+    message = str(e.value)
+    assert f"did you mean {name!r} for {typo!r}?" in message and str(fields) in message, message
+  with pytest.raises(ValueError) as e:
+    mjx_envs.make("qqqqqqqqqq")
+  assert "did you mean" not in str(e.value) and str(names) in str(e.value)
+  with pytest.raises(ValueError, match=r"did you mean 'backend' for 'bakend', "
+                                       r"'episode_length' for 'episode_lenght'\? valid options"):
+    mjx_envs.default_config("reach_random_cube", episode_lenght=5, bakend="native", qqqqqqqq=1)
 
 
 def test_default_config_applies_overrides_as_make_does():
