@@ -4,8 +4,16 @@ Per time-step: depth image and segmentation (`perception`, §3) -> sampled grasp
 their features (`actions`, §4) -> `kernel_rl.KernelRLAgent.choose` (§5-7) -> the primitive in native
 MuJoCo (`primitives`). When every object is removed, or an object has left the scene's area, the
 experimenter resets it; a reset of the second kind ends the episode without reward, like a grasp
-that fails. Every step is saved (agent .npz + world .npz, both atomic), so a killed run resumes
-bit-identically.
+that fails.
+
+The run folder (`run`): `config.json` (every setting of `Config`, written atomically before the
+first step; a resume with another value of any is refused, naming it), per learner and repetition
+`<learner>_<rep>.npz` (the world's states and the per-step log) and `<learner>_<rep>.agent.npz`
+(the agent), both rewritten atomically after every step, the world's first: the agent's file is
+the commit point, so a run killed at any moment (kill -9 included) resumes from its last saved
+step and ends bit-identical to an uninterrupted run (but for the timings `TIMING_KEYS`); then
+`summary.json` (with the scene) and `figures.png`. One process at a time holds the folder
+(`atomicio.lock`).
 
 Scenes (`Config.scene`):
   "paper"  the box and pipe among fixed walls (`scene.paper_scene`); reset to the same layout; an
@@ -31,8 +39,10 @@ Scenes (`Config.scene`):
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
+import zipfile
 
 import jax
 import numpy as np
@@ -44,7 +54,8 @@ from clutter import features as ft
 from clutter import scene as sc
 from clutter.perception import World, object_ari
 from clutter.primitives import Grasp
-from atomicio import write_json, write_npz
+import atomicio
+from atomicio import lock, write_json, write_npz
 
 SCENES = ("paper", "corridor", "pile", "packed")
 CORRIDORS = ("paper", "corridor")  # scenes in the paper's corridor of walls
@@ -105,12 +116,13 @@ class Config:
 # a push that moves nothing had its pusher's descent blocked).
 LOG_KEYS = ("reward", "predicted", "type", "decision_s", "ari", "cleared", "left_corridor",
             "num_candidates", "cold", "learn_s", "moved")
+TIMING_KEYS = ("decision_s", "learn_s", "cold")  # of the process, not of the run: not reproduced
 # What the decision was made from (Boularias §5-7), for the diagnosis in docs/kernel_rl.md:
 # eps [2] in use; q_best_grasp / q_best_push: the largest Q of a candidate of that type (NaN if
 # none); bonus: the UCB bonus of the chosen action (inf: completely new); new_grasps / new_pushes:
 # completely new candidates of each type; search_error [2 (L + G)]: the average LOSO Bellman
 # error of every candidate bandwidth of the search that set eps (grasp ladder, grasp grid, push
-# ladder, push grid; NaN before the first search of the process), search_eps: those candidates.
+# ladder, push grid; NaN before the first search of the run), search_eps: those candidates.
 DIAGNOSTIC_KEYS = ("eps", "q_best_grasp", "q_best_push", "bonus", "new_grasps", "new_pushes",
                    "search_error", "search_eps")
 
@@ -191,56 +203,59 @@ def _moved(executor, before, on_table) -> float:
                       initial=0.0))
 
 
-def _diagnostics(agent: kr.KernelRLAgent, eps, types, k: int, width: int) -> tuple:
+def _search_arrays(search: kr.BandwidthSearch | None, width: int) -> tuple[np.ndarray, np.ndarray]:
+  """[width] float32 errors and bandwidths of every candidate of a search (NaN: none yet)."""
+  if search is None:
+    return np.full(width, np.nan, np.float32), np.full(width, np.nan, np.float32)
+  error = np.concatenate([np.asarray(x) for x in (search.grasp_ladder_error, search.grasp_grid_error,
+                                                  search.push_ladder_error, search.push_grid_error)])
+  values = np.concatenate([np.asarray(x) for x in (search.grasp_ladder, search.grasp_grid,
+                                                   search.push_ladder, search.push_grid)])
+  return error.astype(np.float32), values.astype(np.float32)
+
+
+def _diagnostics(agent: kr.KernelRLAgent, eps, types, k: int, search) -> tuple:
   d = agent.last_decision
   q, scores, counts = (np.asarray(x)[: len(types)] for x in (d.q, d.scores, d.counts))
   best = lambda kind: float(q[types == kind].max()) if np.any(types == kind) else np.nan
   new = counts == 0
-  s = agent.last_search
-  if s is None:
-    error = values = np.full(width, np.nan)
-  else:
-    error = np.concatenate([np.asarray(x) for x in (s.grasp_ladder_error, s.grasp_grid_error,
-                                                    s.push_ladder_error, s.push_grid_error)])
-    values = np.concatenate([np.asarray(x) for x in (s.grasp_ladder, s.grasp_grid, s.push_ladder,
-                                                     s.push_grid)])
   return (np.asarray(eps, np.float32), best(kr.GRASP), best(kr.PUSH), float(scores[k] - q[k]),
-          int(np.sum(new & (types == kr.GRASP))), int(np.sum(new & (types == kr.PUSH))),
-          error.astype(np.float32), values.astype(np.float32))
+          int(np.sum(new & (types == kr.GRASP))), int(np.sum(new & (types == kr.PUSH))), *search)
 
 
 def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, np.ndarray]:
-  """Runs (or resumes from `out`) repetition `rep` of `learner` to `cfg.steps` steps.
+  """Runs (or resumes from `out`) repetition `rep` of `learner` to `cfg.steps` steps, holding `out`
+  (`atomicio.lock`) meanwhile.
 
-  Writes `<out>/<learner>_<rep>.agent.npz` (the agent) and `<out>/<learner>_<rep>.npz` (the world's
-  states and the per-step log of `LOG_KEYS`) after every step; returns the log.
+  Writes `<out>/<learner>_<rep>.npz` (the world's states and the per-step log of `LOG_KEYS` and
+  `DIAGNOSTIC_KEYS`), then `<out>/<learner>_<rep>.agent.npz` (the agent), after every step;
+  returns the log.
+
+  Raises:
+    atomicio.lock.FolderInUseError: if another process holds `out`.
+    atomicio.CorruptFileError: if either file cannot be read, naming it and what to do.
   """
+  with lock.hold(out):
+    return _repetition(learner, rep, cfg, out)
+
+
+def _repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, np.ndarray]:
   agent_path = os.path.join(out, f"{learner}_{rep}.agent.npz")
   world_path = os.path.join(out, f"{learner}_{rep}.npz")
-  # Capacity for the whole run: its programs compile once, before the first decision.
-  agent = kr.KernelRLAgent.resume(agent_path, feature_dim=ft.FEATURE_DIM,
-                                  num_candidates=act.NUM_CANDIDATES, learner=learner,
-                                  gamma=cfg.gamma, seed=rep, initial_capacity=cfg.steps + 1,
-                                  cv_rule=cfg.cv_rule)
-  for name, want in (("gamma", cfg.gamma), ("cv_rule", cfg.cv_rule)):
-    if agent.config[name] != want:
-      raise ValueError(f"{agent_path} was run with {name} = {agent.config[name]!r}, not {want!r}: "
-                       f"resume it with the same setting or choose another --out")
+  advice = (f"Delete {world_path} and {agent_path} to run repetition {rep} of {learner} again from "
+            f"its start (with --resume), or choose another --out.")
+  agent = _load_agent(agent_path, advice, learner, rep, cfg)
   setting = _Setting(cfg, rep)
   world = setting.world
   c = agent.config
   width = 2 * (c["num_halvings"] + 1 + c["grid_size"])  # candidates of one bandwidth search
   keys = LOG_KEYS + DIAGNOSTIC_KEYS
-  log = {k: [] for k in keys}
-  if os.path.exists(world_path) and agent.t:
-    with np.load(world_path) as saved:
-      world.exec.set_state(saved["states"][agent.t])
-      missing = lambda k: {"cold": False, "eps": np.full(2, np.nan), "search_error":
-                           np.full(width, np.nan), "search_eps": np.full(width, np.nan)}.get(k, np.nan)
-      log = {k: list(saved[k][: agent.t]) if k in saved else [missing(k)] * agent.t for k in keys}
-      states = list(saved["states"][: agent.t + 1])
+  if agent.t:
+    log, states, search = _load_world(world_path, advice, agent.t, keys, width,
+                                      len(world.exec.state()))
+    world.exec.set_state(states[-1])
   else:
-    states = [world.exec.state()]
+    log, states, search = {k: [] for k in keys}, [world.exec.state()], _search_arrays(None, width)
   first = agent.t
   while agent.t < cfg.steps:
     t = agent.t
@@ -266,22 +281,75 @@ def run_repetition(learner: str, rep: int, cfg: Config, out: str) -> dict[str, n
     for name, value in zip(keys, (reward, float(agent.last_decision.q[k]), int(types[k]),
                                   decision_s, object_ari(seg_ids, seg.labels, world.scene),
                                   cleared, left, len(actions), t == first, np.nan, moved)
-                           + _diagnostics(agent, eps, types, k, width)):
+                           + _diagnostics(agent, eps, types, k, search)):
       log[name].append(value)
     states.append(world.exec.state())
-    write_npz(world_path, dict(states=np.asarray(states),
-                               **{k2: np.asarray(v) for k2, v in log.items()}))
     tic_learn = time.perf_counter()
     agent.observe(reward, terminal=int(types[k]) == kr.GRASP or left)
     log["learn_s"][-1] = choose_s + time.perf_counter() - tic_learn  # decide + re-tune
-    write_npz(world_path, dict(states=np.asarray(states),
+    if agent.last_search is not None:
+      search = _search_arrays(agent.last_search, width)
+    # the world first: a kill between the two writes leaves the agent a step behind, and the
+    # resume runs that step again from its saved state
+    write_npz(world_path, dict(states=np.asarray(states), next_search_error=search[0],
+                               next_search_eps=search[1],
                                **{k2: np.asarray(v) for k2, v in log.items()}))
+    agent.save(agent_path)
     print(f"{learner} rep {rep} t {t:3d} {'grasp' if types[k] == kr.GRASP else 'push '} "
           f"r {reward:.0f} q {log['predicted'][-1]:.2f} {decision_s:.2f}s ari {log['ari'][-1]:.2f} "
           f"eps {np.round(eps, 3)} new g/p {log['new_grasps'][-1]}/{log['new_pushes'][-1]} "
           f"qg {log['q_best_grasp'][-1]:.2f} qp {log['q_best_push'][-1]:.2f} "
           f"bonus {log['bonus'][-1]:.2f}", flush=True)
   return {k2: np.asarray(v) for k2, v in log.items()}
+
+
+def _load_agent(path: str, advice: str, learner: str, rep: int, cfg: Config) -> kr.KernelRLAgent:
+  """The agent saved at `path`, else a new one (saved by the caller after every step)."""
+  if not os.path.exists(path):
+    # Capacity for the whole run: its programs compile once, before the first decision.
+    return kr.KernelRLAgent(feature_dim=ft.FEATURE_DIM, num_candidates=act.NUM_CANDIDATES,
+                            learner=learner, gamma=cfg.gamma, seed=rep,
+                            initial_capacity=cfg.steps + 1, cv_rule=cfg.cv_rule)
+  try:
+    with atomicio.reading(path, "a kernel_rl agent", advice):
+      agent = kr.KernelRLAgent.load(path, keep_saving=False)
+  except atomicio.CorruptFileError as e:  # kernel_rl's own advice does not know the experiment
+    raise atomicio.CorruptFileError(str(e) if advice in str(e) else f"{e} {advice}") from None
+  for name, want in (("learner", learner), ("seed", rep), ("initial_capacity", cfg.steps + 1),
+                     ("gamma", cfg.gamma), ("cv_rule", cfg.cv_rule)):
+    if agent.config[name] != want:
+      raise ValueError(f"{path} was run with {name} = {agent.config[name]!r}, not {want!r}: "
+                       f"resume it with the same setting or choose another --out")
+  return agent
+
+
+def _load_world(path: str, advice: str, t: int, keys, width: int, state_size: int):
+  """(log of steps 0 .. t-1, states 0 .. t, the search that set the bandwidths of step t) from the
+  world file of a repetition whose agent has recorded t steps. The file may be a step ahead (a
+  kill between the two files' writes): that step is cut, and run again."""
+  if not os.path.exists(path):
+    raise atomicio.CorruptFileError(f"{path} is missing, but its agent has recorded {t} steps: the "
+                                    f"repetition cannot continue. {advice}")
+  with atomicio.reading(path, "a clutter repetition's states and log", advice), \
+       np.load(path) as saved:
+    damaged = saved.zip.testzip()  # every array's CRC-32, before anything runs
+    if damaged is not None:
+      raise zipfile.BadZipFile(f"the CRC-32 of {damaged} does not match its data")
+    rows = len(saved["reward"])
+    if not t <= rows <= t + 1 or saved["states"].shape != (rows + 1, state_size):
+      raise atomicio.CorruptFileError(
+          f"{path} holds {rows} steps and states of shape {list(saved['states'].shape)}, but its "
+          f"agent has recorded {t} steps and this scene's states have {state_size} values: it is "
+          f"another run's, or was written by an older version of this code. {advice}")
+    log = {k: list(saved[k][:t]) for k in keys}
+    states = list(saved["states"][: t + 1])
+    if rows > t:  # the step to run again recorded the search that set its bandwidths
+      search = (saved["search_error"][t], saved["search_eps"][t])
+    else:
+      search = (saved["next_search_error"], saved["next_search_eps"])
+    if search[0].shape != (width,):
+      raise KeyError(f"search_error has {search[0].shape} values, not {width}")
+  return log, states, search
 
 
 def push_need(cfg: Config, rep: int, key) -> dict:
@@ -329,16 +397,62 @@ def push_need(cfg: Config, rep: int, key) -> dict:
   return dict(grasps=grasps, pushes=after)
 
 
-def run(cfg: Config, out: str, *, resume: bool = False) -> dict:
-  """Every repetition of every learner into `out`, then `figures.png` and `summary.json` there.
+CONFIG_NAME = "config.json"
 
-  Raises ValueError if `out` holds a run and `resume` is False.
+
+def run(cfg: Config, out: str, *, resume: bool = False) -> dict:
+  """Every repetition of every learner into `out`, then `figures.png` and `summary.json` (the
+  scene, then per learner `report.figures`'s summary) there; `out` is held (`atomicio.lock`)
+  throughout and its `config.json` records `cfg`.
+
+  Raises:
+    ValueError: if `out` holds a run and `resume` is False, or holds another run (`config.json`
+      records another value of a setting, named with both values, or is missing).
+    atomicio.lock.FolderInUseError: if another process holds `out`.
+    atomicio.CorruptFileError: if a file of the run cannot be read, naming it and what to do.
   """
+  if os.path.exists(out) and not os.path.isdir(out):
+    raise ValueError(f"--out {out} is a file, not a folder: choose another --out")
   os.makedirs(out, exist_ok=True)
-  if not resume and any(f.endswith(".npz") for f in os.listdir(out)):
-    raise ValueError(f"{out} holds a run; pass --resume to continue it or choose another --out")
-  logs = {learner: [run_repetition(learner, rep, cfg, out) for rep in range(cfg.repetitions)]
-          for learner in cfg.learners}
-  summary = report.figures(logs, cfg.steps, out, cfg.gamma, cfg.scene)
-  write_json(os.path.join(out, "summary.json"), summary)
+  with lock.hold(out):
+    _check_config(cfg, out, resume)
+    logs = {learner: [_repetition(learner, rep, cfg, out) for rep in range(cfg.repetitions)]
+            for learner in cfg.learners}
+    summary = dict(scene=cfg.scene, **report.figures(logs, cfg.steps, out, cfg.gamma, cfg.scene))
+    write_json(os.path.join(out, "summary.json"), summary)
   return summary
+
+
+def config_record(cfg: Config) -> dict:
+  """`cfg` as JSON: every setting that shapes a run."""
+  return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def _check_config(cfg: Config, out: str, resume: bool) -> None:
+  """Writes `out/config.json`, or checks that the run it records is `cfg`'s (a setting the record
+  lacks, added to `Config` since, counts as its default)."""
+  path = os.path.join(out, CONFIG_NAME)
+  held = os.path.exists(path) or any(f.endswith(".npz") for f in os.listdir(out))
+  if held and not resume:
+    raise ValueError(f"{out} holds a run; pass --resume to continue it or choose another --out")
+  record = config_record(cfg)
+  if not os.path.exists(path):
+    if held:
+      raise ValueError(f"{out} holds a run but no {CONFIG_NAME} (it predates the record of a run's "
+                       f"settings), so it cannot be checked to be this run: resume it with the "
+                       f"version of this code that wrote it, or choose another --out")
+    write_json(path, record)
+    return
+  with atomicio.reading(path, "a clutter run's settings",
+                        f"Restore it from a copy, or choose another --out."), open(path) as f:
+    stored = json.load(f)
+    if not isinstance(stored, dict):
+      raise TypeError(f"it holds a {type(stored).__name__}, not a record of settings")
+  defaults = config_record(Config())
+  changed = [f"{name} = {stored.get(name, defaults.get(name))!r}, not {record.get(name)!r}"
+             for name in sorted(set(stored) | set(record))
+             if stored.get(name, defaults.get(name)) != record.get(name)]
+  if changed:
+    raise ValueError(f"--resume of another run: {out} was run with {'; '.join(changed)} "
+                     f"({path}): resume it with the settings it was run with, or choose another "
+                     f"--out")

@@ -111,6 +111,9 @@ class Executor:
     MuJoCo's integration state (mj_getState, mjSTATE_INTEGRATION) before the last mj_step (flag 1)
     or now (flag 0), then the removed flags."""
     replay = self._before_step is not None
+    if replay and self.data.time != self._before_step[0] + self.model.opt.timestep:
+      raise RuntimeError("the data were stepped past `_physics_steps` (an mj_step of its own): the "
+                         "state before the last step is unknown; step through _physics_steps")
     physics = self._before_step if replay else self._physics_state()
     return np.concatenate([[float(replay)], physics, self.removed.astype(float)])
 
@@ -215,7 +218,7 @@ class Executor:
       d.ctrl[7:9] = finger
       touched = False
       for _ in range(CONTROL_SUBSTEPS):
-        mujoco.mj_step(self.model, d)
+        self._physics_steps(1)
         if self._touch() > TOUCH:
           touched = True
           break

@@ -3,8 +3,9 @@
     python scripts/clear_clutter.py --steps 100 --repetitions 4 --out runs/clutter [--resume]
 
 The experiment is `clutter.experiment` (perception, candidate actions, the agent, the primitives).
-Writes per learner and repetition `<learner>_<rep>.npz` logs, `summary.json` and `figures.png`;
-every step is saved, so a killed run continues with --resume.
+Writes `config.json` (the settings), per learner and repetition `<learner>_<rep>.npz` logs,
+`summary.json` and `figures.png`; every step is saved, so a killed run continues with --resume
+(with the same settings: another value of one is refused, naming it), ending as it would have.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import tyro
 
 import clutter
 import mjx_envs
+from atomicio import lock
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +36,7 @@ def main(argv=None) -> None:
   mjx_envs.configure_cpu()  # before the first JAX computation
   try:
     summary = clutter.run_experiment(args.experiment, args.out, resume=args.resume)
-  except ValueError as e:
+  except (ValueError, lock.FolderInUseError) as e:  # bad settings, another run's folder or files
     sys.exit(str(e))
   print(json.dumps(summary, indent=2))
 

@@ -1,26 +1,42 @@
-"""The clutter tables come out of the current code: the first steps of a shipped repetition, run
-again, choose the same actions from the same candidates with the same rewards, ARI, predictions and
-bandwidths (to float32 rounding: a run of 10 steps pads its programs to another capacity than the
-shipped 100-step run). The paper's scene and pile logs of 2026-12-18 failed this (repetition 0
-left them at steps 3-8) and were rerun (docs/results.md, "Clearing clutter")."""
+"""The shipped clutter results hang together on any machine: results/clutter/summary.json is what the
+report code makes of the shipped logs (results/clutter/logs_<scene>.npz). The logs themselves are not
+rerun here: another CPU rounds the physics and the segmentation otherwise, and a few steps later takes
+other actions; that a run reproduces is tested on the machine at hand (tests/scripts/test_clear_clutter.py,
+an uninterrupted run against one killed and resumed again and again)."""
 
+import json
 import os
 
 import numpy as np
 import pytest
 
-from clutter import experiment as ex
 from clutter import report
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "..", "results", "clutter")
-STEPS = 10
+with open(os.path.join(RESULTS, "summary.json")) as _f:
+  SHIPPED = json.load(_f)
 
 
-@pytest.mark.parametrize("scene, learner", [("paper", "model"), ("pile", "value_regression")])
-def test_first_steps_of_a_shipped_repetition_come_out_again(scene, learner, tmp_path):
-  shipped = report.load_logs(os.path.join(RESULTS, f"logs_{scene}.npz"))[learner][0]
-  log = ex.run_repetition(learner, 0, ex.Config(scene=scene, steps=STEPS), str(tmp_path))
-  for key in ("type", "reward", "num_candidates", "new_grasps", "new_pushes"):
-    np.testing.assert_array_equal(log[key], shipped[key][:STEPS], err_msg=key)
-  for key in ("ari", "predicted", "eps", "q_best_grasp", "q_best_push"):
-    np.testing.assert_allclose(log[key], shipped[key][:STEPS], rtol=1e-5, atol=1e-6, err_msg=key)
+def _assert_close(got, want, where=""):
+  """Equal structure and integers; floats to a few ulps (numpy's sums may round otherwise on
+  another CPU)."""
+  if isinstance(want, dict):
+    assert sorted(got) == sorted(want), where
+    for k in want:
+      _assert_close(got[k], want[k], f"{where}.{k}")
+  elif isinstance(want, list):
+    assert len(got) == len(want), where
+    for i, (g, w) in enumerate(zip(got, want)):
+      _assert_close(g, w, f"{where}[{i}]")
+  elif isinstance(want, float) or isinstance(got, float):
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0, err_msg=where)
+  else:
+    assert got == want, where
+
+
+@pytest.mark.parametrize("scene", sorted(SHIPPED))
+def test_shipped_summary_is_recomputed_from_the_shipped_logs(scene, tmp_path):
+  logs = report.load_logs(os.path.join(RESULTS, f"logs_{scene}.npz"))
+  steps = len(logs["model"][0]["reward"])
+  summary = report.figures(logs, steps, str(tmp_path), 0.5, scene)
+  _assert_close(json.loads(json.dumps(summary)), SHIPPED[scene], scene)
