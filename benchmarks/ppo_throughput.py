@@ -9,6 +9,17 @@ Each grid size is one program, the sweep's own (`ppo.sweep.run_functions` on one
 configurations differ in ent_coef, one seed each). Compile time is reported apart; run time is the best
 of `--repeats` timed chunks after one warm-up chunk. The ratio column is the grid's total steps/s over the 1-configuration program's, measured in the
 same process.
+
+At scale (one run at several env counts, each beside the task's bare physics in the same process):
+
+    python benchmarks/ppo_throughput.py --task reach_random_cube --task-options '{"backend": "warp"}' \
+        --configs 1 --envs 8192 16384 32768 65536 --n-steps 10 --n-epochs 4 --num-minibatches 8 --physics
+
+`--physics` adds, per row, `vmap(env.physics.step)` of the same env object from its reset states under
+random controls (benchmarks/env_throughput.py's program), and `vs_physics`: PPO env steps/s (learning
+included) over the bare physics' env steps/s. Memory per env is the compiled chunk's arguments, outputs
+and temporaries (XLA's memory analysis) over its envs, and the device's peak bytes in use where it
+reports them (GPU).
 """
 
 from __future__ import annotations
@@ -46,6 +57,10 @@ class BenchConfig:
   ppo: Annotated[ppo.PPOConfig, tyro.conf.OmitArgPrefixes] = ppo.PPOConfig(num_envs=64)
   """Each configuration's PPO settings (num_envs: environments per configuration; network 'cnn' for a
   task with image observations)."""
+  envs: tuple[int, ...] | None = None
+  """Env counts per configuration, one row each (None: `num_envs` alone)."""
+  physics: bool = False
+  """Also time the task's bare physics at each row's env count in this process (see the docstring)."""
   updates: int = 2
   """Updates per timed chunk."""
   repeats: int = 3
@@ -59,6 +74,15 @@ class BenchConfig:
 def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
   ppo_cfg = cfg.ppo
   env = make_env(cfg.task, cfg.task_options, num_configs * ppo_cfg.num_envs)
+  row = _bench_ppo(cfg, env, num_configs)
+  if cfg.physics:
+    row.update(_bench_physics(cfg, env, num_configs * ppo_cfg.num_envs))
+    row["vs_physics"] = row["steps_per_s"] / row["physics_env_steps_per_s"]
+  return row
+
+
+def _bench_ppo(cfg: BenchConfig, env, num_configs: int) -> dict:
+  ppo_cfg = cfg.ppo
   steps_per_update = ppo_cfg.num_envs * ppo_cfg.rollout_length(env.episode_length)
   trainer = ppo.make_train(env, ppo_cfg, cfg.updates * steps_per_update, updates_per_chunk=cfg.updates)
   hparams = ppo.stack_hparams([ppo.HParams(ent_coef=e) for e in np.linspace(0.0, 0.01, num_configs)])
@@ -78,7 +102,15 @@ def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
     times.append(time.perf_counter() - tic)
   run_s = min(times)
   steps = num_configs * cfg.updates * trainer.steps_per_update
+  memory = compiled.memory_analysis()
+  chunk_bytes = memory and (memory.argument_size_in_bytes + memory.output_size_in_bytes
+                            + memory.temp_size_in_bytes - memory.alias_size_in_bytes)
+  stats = jax.devices()[0].memory_stats() or {}
   return {
+      "n_epochs": ppo_cfg.n_epochs,
+      "num_minibatches": ppo_cfg.num_minibatches,
+      "chunk_bytes_per_env": chunk_bytes and chunk_bytes / (num_configs * ppo_cfg.num_envs),
+      "device_peak_bytes": stats.get("peak_bytes_in_use"),
       "configs": num_configs,
       "num_envs": ppo_cfg.num_envs,
       "n_steps": trainer.n_steps,
@@ -91,6 +123,20 @@ def bench_grid(cfg: BenchConfig, num_configs: int) -> dict:
   }
 
 
+def _bench_physics(cfg: BenchConfig, env, num_envs: int) -> dict:
+  """The bare physics of `env` at `num_envs`, benchmarks/env_throughput.py's program and timing."""
+  sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+  import env_throughput  # pylint: disable=import-outside-toplevel
+
+  n_substeps = env.config.n_substeps
+  steps = env_throughput.steps_for(num_envs, n_substeps, 50 * num_envs * n_substeps)  # 50 control steps
+  init, rollout = env_throughput.task_physics_program(env, num_envs, steps)
+  compile_s, samples = env_throughput.time_program(init, rollout, cfg.repeats)
+  env_steps_per_s = num_envs * steps / min(samples)
+  return {"physics_compile_s": compile_s, "physics_env_steps_per_s": env_steps_per_s,
+          "physics_steps_per_s": env_steps_per_s * n_substeps}
+
+
 def main() -> None:
   cfg = tyro.cli(BenchConfig)
   if cfg.quick:
@@ -99,17 +145,29 @@ def main() -> None:
   mjx_envs.configure_cpu()  # before the first JAX computation
   env = make_env(cfg.task, cfg.task_options, cfg.ppo.num_envs)
   device = jax.devices()[0]
-  print(f"task {cfg.task}, {cfg.ppo.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
+  print(f"task {cfg.task}, {cfg.envs or cfg.ppo.num_envs} envs per configuration, {cfg.updates} updates per chunk; "
         f"device {device.device_kind} ({device.platform}), {os.cpu_count()} CPU cores")
 
   print(f"physics: {physics_record(env)}")
-  rows = [bench_grid(cfg, c) for c in cfg.configs]
+  rows = []
+  for num_envs in cfg.envs or (cfg.ppo.num_envs,):
+    sized = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, num_envs=num_envs))
+    for c in cfg.configs:
+      rows.append(bench_grid(sized, c))
+      print(f"  {num_envs} envs x {c} configs: {rows[-1]['steps_per_s']:,.0f} env steps/s, compile "
+            f"{rows[-1]['compile_s']:.1f} s", flush=True)
   base = rows[0]["steps_per_s"]
-  print(f"{'configs':>7} {'compile s':>9} {'run s':>7} {'steps/s':>11} {'per config':>11} {'ratio':>6}")
+  print(f"{'configs':>7} {'envs':>6} {'compile s':>9} {'run s':>7} {'steps/s':>11} {'per config':>11} {'ratio':>6}"
+        f" {'MB/env':>7}" + (f" {'physics/s':>11} {'vs phys':>7}" if cfg.physics else ""))
   for row in rows:
     row["ratio_vs_first"] = row["steps_per_s"] / base
-    print(f"{row['configs']:>7} {row['compile_s']:>9.1f} {row['run_s']:>7.3f} {row['steps_per_s']:>11,.0f} "
-          f"{row['steps_per_s_per_config']:>11,.0f} {row['ratio_vs_first']:>6.2f}")
+    per_env = row["chunk_bytes_per_env"]
+    line = (f"{row['configs']:>7} {row['num_envs']:>6} {row['compile_s']:>9.1f} {row['run_s']:>7.3f} "
+            f"{row['steps_per_s']:>11,.0f} {row['steps_per_s_per_config']:>11,.0f} {row['ratio_vs_first']:>6.2f}"
+            f" {per_env / 2**20 if per_env else float('nan'):>7.3f}")
+    if cfg.physics:
+      line += f" {row['physics_env_steps_per_s']:>11,.0f} {row['vs_physics']:>7.2f}"
+    print(line)
   if cfg.json is not None:
     record = {
         "benchmark": "ppo_throughput",

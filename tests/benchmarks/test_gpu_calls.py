@@ -17,12 +17,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 GPU = os.path.join(ROOT, "benchmarks", "gpu")
 
 
-def _device_call(workdir, gpu_tmp, out, script):
-  """`script` after setup.sh, as a device call runs it (/tmp at `gpu_tmp`, $OUT at `out`); its stdout lines."""
+def _device_call(workdir, gpu_tmp, out, script, timeout=120, **env):
+  """`script` after setup.sh, as a device call runs it (/tmp at `gpu_tmp`, $OUT at `out`, `env` added);
+  its stdout lines."""
   script = f"source benchmarks/gpu/setup.sh >/dev/null 2>&1; {script}"
-  env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out))
+  env = dict(os.environ, GPU_TMP=str(gpu_tmp), OUT=str(out), **env)
   proc = subprocess.run(["bash", "-c", script], cwd=workdir, env=env, capture_output=True, text=True,
-                        timeout=120, check=True)
+                        timeout=timeout, check=True)
   return proc.stdout.strip().splitlines()
 
 
@@ -98,3 +99,50 @@ def test_the_shipped_warp_kernel_cache_is_a_whole_archive_of_one_cache_folder():
     names = tar.getnames()
   assert names and all(n == "warpcache" or n.startswith("warpcache/") for n in names)
   assert any(n.endswith(".cubin") for n in names)
+
+
+def _results(out):
+  """{name: bytes} of the files under r/ in a call's results.tgz."""
+  with tarfile.open(out / "results.tgz") as tgz:
+    return {m.name: tgz.extractfile(m).read() for m in tgz.getmembers() if m.isfile()}
+
+
+# The python3 of a device call is the image's; here the venv's, so that the scripts' CPU-runnable parts run.
+VENV_PATH = os.pathsep.join([os.path.join(ROOT, ".venv", "bin"), os.environ.get("PATH", "")])
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="the device calls are bash scripts")
+def test_speedrun_call_runs_each_task_twice_and_brings_back_summaries_and_policies(tmp_path):
+  import json  # pylint: disable=import-outside-toplevel
+
+  out = tmp_path / "out"
+  out.mkdir()
+  # the native backend, tiny: one chunk a launch (CAP = 8 envs x 4 steps x 2 updates), the target not reached
+  lines = _device_call(ROOT, tmp_path / "machine_tmp", out, "bash benchmarks/gpu/speedrun.sh", timeout=1500,
+                       PATH=VENV_PATH, TASKS="reach_random_cube", BACKEND="native", ENVS="8", NSTEPS="4",
+                       EPOCHS="1", MB="2", CAP="64", TRAIN="0", LIMIT="1400")
+  assert any("reach_random_cube first rc=0" in l for l in lines), lines
+  assert any("reach_random_cube warm rc=0" in l for l in lines), lines
+  files = _results(out)
+  for launch in ("first", "warm"):
+    record = json.loads(files[f"r/speedrun/reach_random_cube_{launch}/speedrun.json"])
+    assert record["env_steps"] == 64 and not record["reached"] and record["num_envs"] == 8
+    assert record["compile_cache"] and record["compile_cache"].startswith(str(tmp_path / "machine_tmp"))
+    assert files[f"r/speedrun/reach_random_cube_{launch}/best_policy.msgpack"]
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="the device calls are bash scripts")
+def test_scale_call_brings_back_ppo_beside_bare_physics_rows(tmp_path):
+  import json  # pylint: disable=import-outside-toplevel
+
+  out = tmp_path / "out"
+  out.mkdir()
+  lines = _device_call(ROOT, tmp_path / "machine_tmp", out, "bash benchmarks/gpu/scale.sh", timeout=1500,
+                       PATH=VENV_PATH, TASK="reach_random_cube", BACKEND="native", ENVS="8", NSTEPS="4",
+                       EPOCHS="1", MB="2", LIMIT="1400", CLUTTER_RL_COMPILE_CACHE="off")
+  assert any("reach_random_cube 8 envs rc=0" in l for l in lines), lines
+  row, = json.loads(_results(out)["r/scale_reach_random_cube_8.json"])["rows"]
+  assert row["num_envs"] == 8 and row["n_steps"] == 4 and row["n_epochs"] == 1 and row["num_minibatches"] == 2
+  assert row["vs_physics"] == pytest.approx(row["steps_per_s"] / row["physics_env_steps_per_s"])
+  assert row["physics_steps_per_s"] == pytest.approx(10 * row["physics_env_steps_per_s"])  # 10 substeps
+  assert row["chunk_bytes_per_env"] > 0
