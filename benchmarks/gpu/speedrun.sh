@@ -12,8 +12,10 @@
 # most of a GPU's time in the learner for few envs; many envs and short rollouts keep the physics busy,
 # as ManiSkill's 4096-env PPO speedrun does); reward_scale 0.01 and the tasks' options as the curriculum.
 # Each run is capped by env steps (CAP) and by TRAIN seconds of training, so a task that does not reach
-# its target still ends inside the call (CAP, TRAIN override the table's); CHECK: chunks between checks (a
-# chunk is 2 updates); BACKEND: warp (mjx where Warp is not staged).
+# its target still ends inside the call (CAP, TRAIN override the table's). CHECK: chunks (of 2 updates)
+# between checks, 2 by default: a check is one episode of 256 envs, on a GPU about as long as a chunk of
+# 4096 (both bound by the step's latency), so checking every chunk would double the time.
+# BACKEND: warp (mjx where Warp is not staged).
 source benchmarks/gpu/setup.sh
 TASKS=${TASKS:-reach_random_cube grasp_random_cube}
 export CLUTTER_RL_COMPILE_CACHE=$(mktemp -d $G/jaxcache.XXXX)  # empty: the first launch compiles
@@ -36,7 +38,7 @@ for task in $TASKS; do
     timeout $left python3 scripts/speedrun.py --task $task \
       --task-options "{\"backend\": \"${BACKEND:-warp}\", \"attach\": true}" --target-success $target \
       --total-steps $cap --train-seconds $train --num-envs ${ENVS:-4096} --n-steps ${NSTEPS:-32} \
-      --n-epochs ${EPOCHS:-5} --num-minibatches ${MB:-16} --updates-per-chunk 2 --check-every ${CHECK:-1} \
+      --n-epochs ${EPOCHS:-5} --num-minibatches ${MB:-16} --updates-per-chunk 2 --check-every ${CHECK:-2} \
       --reward-scale 0.01 --eval-episodes 256 --out $out "$@" 2>&1 \
       | grep -v "^Module\|^Warp \|^  *Devices\|^     \"\|iterations limit\|To disable the print" | tail -6
     echo "$task $launch rc=${PIPESTATUS[0]} at ${SECONDS} s"
