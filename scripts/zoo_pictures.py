@@ -13,6 +13,7 @@ success at 2 M steps as a dashed line, `<out>/curriculum_curves.png`. Every file
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import io
 import json
@@ -69,8 +70,12 @@ class PicturesConfig:
   """Render at this multiple of the size and downscale (smooth edges)."""
   colors: int = 96
   """Palette colours of a filmstrip PNG (smaller files)."""
-  camera: str = "front"
-  """A camera of the scene: 'front' or 'top'."""
+  camera: str = "free"
+  """'free': MuJoCo's free camera at `view` (closer than the scene's cameras), or a camera of the scene,
+  'front' or 'top'."""
+  view: tuple[float, float, float, float, float, float] = (0.45, 0.0, 0.22, 0.62, 200.0, -30.0)
+  """The free camera: the point it looks at (x, y, z) [m], the scene extent it frames [m] (distance 1.5 x
+  that), azimuth and elevation [deg]."""
   seed: int = 0
   """First episode seed tried."""
   tries: int = 20
@@ -107,7 +112,12 @@ def filmstrip(entry, cfg: PicturesConfig) -> tuple[bytes, dict]:
       break
   picks = np.unique(np.linspace(0, len(qpos) - 1, cfg.frames).round().astype(int))
   s = cfg.supersample
-  frames = render.render_frames(env.model, [qpos[i] for i in picks], cfg.width * s, cfg.height * s, cfg.camera)
+  model, camera = env.model, cfg.camera
+  if camera == "free":  # MuJoCo's free camera (id -1) starts from the model's stat and visual settings
+    model, camera = copy.copy(env.model), -1
+    model.stat.center[:], model.stat.extent = cfg.view[:3], cfg.view[3]
+    model.vis.global_.azimuth, model.vis.global_.elevation = cfg.view[4], cfg.view[5]
+  frames = render.render_frames(model, [qpos[i] for i in picks], cfg.width * s, cfg.height * s, camera)
   gap = 2
   strip = np.full((cfg.height, len(picks) * (cfg.width + gap) - gap, 3), 255, np.uint8)
   for j, frame in enumerate(frames):
@@ -142,7 +152,7 @@ def curriculum_curves() -> bytes:
     ax.plot([x_thesis], [(low + high) / 2], marker="o", color="C3", markersize=4)
     ax.set_title(task.replace("extraction_", "extr._"), fontsize=8.5)
     if note:
-      ax.text(0.03, 0.93, note, transform=ax.transAxes, fontsize=7, va="top", color="0.3")
+      ax.text(0.97, 0.05, note, transform=ax.transAxes, fontsize=7, ha="right", color="0.3")
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlim(0, max(x_thesis, ax.get_xlim()[1]) * 1.02)
     ax.tick_params(labelsize=7)
