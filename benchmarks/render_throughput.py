@@ -51,7 +51,8 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # this checkout first
 
 METHODS = ("ours", "ours-poses-given", "mjx.ray", "warp", "mjx-step", "mj_multiRay", "mujoco.Renderer")
-CHANNELS = ("depth", "rgb", "segmentation")
+CHANNELS = ("depth", "rgb", "segmentation", "all")
+"""Per-channel rows; 'all' renders the three in one call (what the vision observation computes)."""
 TASK = "vision_extraction_any"
 
 
@@ -181,7 +182,8 @@ def device_rows(args, env, size, batch):
 
   if "ours" in args.methods:
     for channel in args.channels:
-      fn = chunked(lambda q, c=channel: camera.render(cam, model, camera.geom_poses(mjx_model, q))[c])
+      fn = chunked(lambda q, c=channel: (lambda images: images if c == "all" else images[c])(
+          camera.render(cam, model, camera.geom_poses(mjx_model, q))))
       out = row("ours", channel, fn, (qpos,), "kinematics + ray casting")
       if out is not None and channel == "segmentation":
         reference["segmentation"] = np.asarray(out).reshape(batch, -1)
@@ -245,14 +247,16 @@ def warp_rows(args, model, cam, qpos, batch, row, rows, our_segmentation):
   for channel in args.channels:
     try:
       ctx = mjx.create_render_context(
-          m, nworld=batch, cam_res=(cam.width, cam.height), cam_active=[0], render_rgb=channel == "rgb",
-          render_depth=channel == "depth", render_seg=channel == "segmentation",
+          m, nworld=batch, cam_res=(cam.width, cam.height), cam_active=[0],
+          render_rgb=channel in ("rgb", "all"), render_depth=channel in ("depth", "all"),
+          render_seg=channel in ("segmentation", "all"),
           use_textures=False, use_shadows=False, enabled_geom_groups=[0, 1, 2])
     except Exception as e:  # pylint: disable=broad-except
       print(f"{'warp':>18} {channel:>12}: skipped ({type(e).__name__}: {str(e).strip()[:200]})", flush=True)
       continue
-    if channel == "segmentation":  # (rgb, depth, segmentation, data); segmentation [P, 2]: geom id, type
-      call = lambda d, rc: jax.vmap(mjx.render_with_segmentation, in_axes=(None, 0, None))(mx, d, rc)[2]
+    if channel in ("segmentation", "all"):  # (rgb, depth, segmentation [P, 2]: geom id, type; data)
+      index = 2 if channel == "segmentation" else slice(0, 3)
+      call = lambda d, rc, i=index: jax.vmap(mjx.render_with_segmentation, in_axes=(None, 0, None))(mx, d, rc)[i]
     else:  # (rgb, depth, data): rgb packed as one uint32 a pixel
       index = {"rgb": 0, "depth": 1}[channel]
       call = lambda d, rc, i=index: jax.vmap(mjx.render, in_axes=(None, 0, None))(mx, d, rc)[i]
@@ -368,7 +372,6 @@ def main(argv=None):
 
   mjx_envs.configure_cpu()  # before the first JAX computation (ignored by XLA off the CPU)
   import jax
-  import mujoco
 
   env = mjx_envs.make(TASK, backend="mjx")  # the MJX backend: its physics is the mjx-step reference
   device = jax.devices()[0]
@@ -378,19 +381,28 @@ def main(argv=None):
   for batch in args.batch:
     for size in args.sizes:
       rows.extend(device_rows(args, env, size, batch))
+      write(args, device, rows)  # after every group: a run cut short keeps the rows it measured
   for size in args.sizes:
     rows.extend(host_rows(args, env, size))
+  write(args, device, rows)
+  print(f"\n{'method':>18} {'channel':>12} {'size':>5} {'batch':>6} {'images/s':>12} {'compile s':>9} {'ratio':>7}")
+  for r in rows:
+    ratio = "" if r["ratio"] is None else f"{r['ratio']:.3f}"
+    print(f"{r['method']:>18} {r['channel']:>12} {r['size']:>5} {r['batch']:>6} {r['images_per_s']:>12,.0f} "
+          f"{r['compile_s']:>9.1f} {ratio:>7}")
+
+
+def write(args, device, rows):
+  """Sets each row's ratios, then writes every row so far to --json (atomically)."""
+  import jax
+  import mujoco
+
   for r in rows:
     ours = _reference(rows, r)
     r["ratio"] = None if ours is None else r["images_per_s"] / ours
   for step in (r for r in rows if r["method"] == "mjx-step"):  # the physics step against the images
     step["ratio_by_size"] = {o["size"]: step["images_per_s"] / o["images_per_s"] for o in rows
                              if o["method"] == "ours" and o["channel"] == "depth" and o["batch"] == step["batch"]}
-  print(f"\n{'method':>18} {'channel':>12} {'size':>5} {'batch':>6} {'images/s':>12} {'compile s':>9} {'ratio':>7}")
-  for r in rows:
-    ratio = "" if r["ratio"] is None else f"{r['ratio']:.3f}"
-    print(f"{r['method']:>18} {r['channel']:>12} {r['size']:>5} {r['batch']:>6} {r['images_per_s']:>12,.0f} "
-          f"{r['compile_s']:>9.1f} {ratio:>7}")
   if args.json:
     record = {
         "benchmark": "render_throughput",
