@@ -123,8 +123,12 @@ def test_a_kill_between_the_world_and_the_agent_write_resumes_the_step(reference
   monkeypatch.setattr(ex, "write_npz", write)
   with np.load(tmp_path / f"{learner}_{rep}.npz") as f:
     assert len(f["reward"]) == step + 1  # the world's file is the step ahead
-  with np.load(tmp_path / f"{learner}_{rep}.agent.npz") as f:
-    assert json.loads(str(f["meta"]))["t"] == step
+  agent = tmp_path / f"{learner}_{rep}.agent.npz"
+  if step:
+    with np.load(agent) as f:
+      assert json.loads(str(f["meta"]))["t"] == step
+  else:  # the agent's first save comes after the first step
+    assert not agent.exists()
   ex.run_repetition(learner, rep, CFG, str(tmp_path))
   ref = _files(root / "ref")
   for name, value in _files(tmp_path).items():
