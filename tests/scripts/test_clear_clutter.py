@@ -81,7 +81,6 @@ def assert_same_run(a, b):
       np.testing.assert_array_equal(value, fb[name], err_msg=name)
 
 
-@pytest.mark.slow
 def test_run_killed_at_random_moments_ends_as_the_uninterrupted_run(reference, rng):
   """Issue 35 item 2: KILLS kills (SIGKILL, a random delay after a saved step), each resumed with
   --resume; the end holds the same logs, world states, agents and summary as the uninterrupted
@@ -142,7 +141,6 @@ def _copy(reference, tmp_path):
   return out
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("field, value", [("scene", "corridor"), ("scene", "pile"),
                                           ("steps", 6), ("repetitions", 3),
                                           ("learners", ("model",)), ("gamma", 0.6),
@@ -166,7 +164,6 @@ def test_resume_with_another_setting_is_refused_naming_it(reference, tmp_path, f
   assert sorted(after) == sorted(before)  # nothing written
 
 
-@pytest.mark.slow
 def test_a_setting_the_record_lacks_counts_as_its_default(reference, tmp_path):
   """A config.json written before a setting existed: the setting's default is what that run used."""
   out = _copy(reference, tmp_path)
@@ -181,7 +178,6 @@ def test_a_setting_the_record_lacks_counts_as_its_default(reference, tmp_path):
   assert summary["scene"] == "paper" and summary["model"]["repetitions"] == 2
 
 
-@pytest.mark.slow
 def test_a_run_without_its_settings_is_refused(reference, tmp_path):
   out = _copy(reference, tmp_path)
   os.unlink(out / "config.json")
@@ -226,7 +222,6 @@ def _garble(path, rng):
   path.write_bytes(bytes(data))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("damage", [_truncate, _garble])
 @pytest.mark.parametrize("kind", ["world", "agent"])
 def test_a_damaged_file_is_refused_naming_it_and_what_to_do(reference, tmp_path, rng, damage, kind):
