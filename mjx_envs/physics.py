@@ -54,6 +54,12 @@ def resolve_backend(name: str) -> str:
   return "warp" if jax.default_backend() == "gpu" and warp_available() else "mjx"
 
 
+def _local_device() -> jax.Device:
+  """This process's first device: MJX's default, `jax.devices()[0]`, is process 0's under jax.distributed,
+  and a program of another process cannot close over the model placed there."""
+  return jax.local_devices()[0]
+
+
 class MjxPhysics:
   """MuJoCo MJX (JAX implementation). The MJX model is held by closure, never passed to jit."""
 
@@ -68,10 +74,10 @@ class MjxPhysics:
     self._template = self._make_data(model)
 
   def _put_model(self, model):
-    return mjx.put_model(model)
+    return mjx.put_model(model, device=_local_device())
 
   def _make_data(self, model):
-    return mjx.make_data(self.mjx_model)
+    return mjx.make_data(self.mjx_model, device=_local_device())
 
   def init(self, qpos: jax.Array, qvel: jax.Array, act: jax.Array, ctrl: jax.Array) -> mjx.Data:
     """A physics state at (qpos, qvel, act) with `ctrl` applied, its sensors computed."""
@@ -151,10 +157,11 @@ class WarpPhysics(MjxPhysics):
     return self.contacts_per_world * self.max_worlds
 
   def _put_model(self, model):
-    return mjx.put_model(model, impl="warp")
+    return mjx.put_model(model, impl="warp", device=_local_device())
 
   def _make_data(self, model):
-    return mjx.make_data(model, impl="warp", naconmax=self.naconmax, njmax=self.constraints_per_world)
+    return mjx.make_data(model, impl="warp", naconmax=self.naconmax, njmax=self.constraints_per_world,
+                         device=_local_device())
 
   def _state(self, data: mjx.Data) -> WarpState:
     overflow = data._impl.overflow  # pylint: disable=protected-access  (MJX's access to Warp fields)

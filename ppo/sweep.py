@@ -196,8 +196,8 @@ def make_env(task: str, options: dict[str, Any], worlds: int, num_devices: int =
   if getattr(getattr(env, "config", None), "backend", None) == "warp" and num_devices > 1:
     raise ValueError(
         f"backend 'warp' runs on one device per process (MuJoCo Warp models are not sharded across "
-        f"devices), but the sweep's mesh has {num_devices}: use --devices 1 (one process per GPU) or "
-        "backend 'mjx'")
+        f"devices), but the sweep's mesh has {num_devices}: start one process per GPU with --distributed "
+        "(each trains its share of the runs, ppo.multiprocess), or use --devices 1 or backend 'mjx'")
   return env
 
 
@@ -320,6 +320,9 @@ def run_sweep(
 ) -> SweepResult:
   """Trains the grid of `cfg` chunk by chunk into `cfg.out` (see the module docstring).
 
+  On the warp backend under several processes (`jax.distributed`), every process trains its share of the
+  runs on its own device instead and process 0 merges them (`ppo.multiprocess`).
+
   Args:
     cfg: the sweep.
     progress: show a rich progress bar.
@@ -327,6 +330,10 @@ def run_sweep(
     prepared: `prepare_sweep(cfg)` done beforehand (e.g. while another sweep trained); compiled here if
       None. Its compile time is then reported in `compile_seconds` although it overlapped something else.
   """
+  from ppo import multiprocess  # pylint: disable=import-outside-toplevel  (it builds on this module)
+
+  if prepared is None and multiprocess.splits(cfg):  # warp under several processes: one share each
+    return multiprocess.run_split_sweep(cfg, progress, on_chunk)
   if prepared is None:
     prepared = prepare_sweep(cfg)
   elif prepared.cfg != cfg:
