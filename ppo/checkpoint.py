@@ -10,15 +10,13 @@ what to do, never a bare zip, pickle or msgpack error.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import pathlib
 import zipfile
-import zlib
-from typing import Any, Iterator
+from typing import Any
 
 import jax
 import numpy as np
@@ -46,23 +44,10 @@ def _host_leaves(tree: Any) -> list[np.ndarray]:
   return leaves
 
 
-class CorruptFileError(ValueError):
-  """A file of a run that cannot be read as what it should be; the message names it and what to do."""
-
-
-@contextlib.contextmanager
-def _reading(path: str | os.PathLike, what: str, advice: str) -> Iterator[None]:
-  """Turns the errors of reading a damaged file into a CorruptFileError naming it (numpy's hint to pass
-  allow_pickle=True is wrong for our files: they hold no objects, so one that asks is not ours)."""
-  try:
-    yield
-  except FileNotFoundError:
-    raise
-  except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError, TypeError) as e:
-    if isinstance(e, ValueError) and "allow_pickle" in str(e):
-      e = ValueError("it holds Python objects, which no file of ours does")
-    raise CorruptFileError(f"{path} cannot be read as {what} ({type(e).__name__}: {e}): it is damaged "
-                           f"(a truncated copy?) or not one. {advice}") from None
+# One error for every damaged file of the project, and one way to raise it (atomicio): a caller of the
+# sweep and of the clutter learner catches the same class.
+CorruptFileError = atomicio.CorruptFileError
+_reading = atomicio.reading
 
 
 def config_hash(run_config: dict[str, Any]) -> str:

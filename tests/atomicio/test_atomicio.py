@@ -98,3 +98,10 @@ def test_written_files_get_the_mode_open_gives(tmp_path, rng):
     os.umask(old)
   assert (tmp_path / "a.bin").stat().st_mode & 0o777 == (tmp_path / "b.bin").stat().st_mode & 0o777
   assert (tmp_path / "a.bin").stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_the_sweep_and_the_clutter_learner_raise_one_corrupt_file_error():
+  """A damaged file of the sweep and one of the clutter learner are caught by one `except`: ppo's
+  CorruptFileError is atomicio's (they were two classes, so `except ppo.checkpoint.CorruptFileError`
+  missed a damaged agent file)."""
+  assert checkpoint.CorruptFileError is atomicio.CorruptFileError
