@@ -7,6 +7,7 @@
   random_cube          reach_random_cube, grasp_random_cube                   (eqs 3.14-3.17)
   isolation            object_isolation                                       (thesis §1.1's goal)
   vision               vision_extraction_{any,grasp}                          (§3.3, camera images)
+                       vision_object_isolation                                (object_isolation from images)
   point_reach          point_reach                                            (a pure-JAX point mass, for tests)
 """
 

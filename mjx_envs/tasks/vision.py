@@ -15,6 +15,12 @@ them; here:
 Both default to `obs_mode='vision'` (64 x 64 pixels, channels rgb, depth, segmentation: 5); any
 option of `PandaTaskConfig` (image size, channels, camera pose) can be overridden, and
 `obs_mode='state'` gives the low-dimensional observation of grasp extraction.
+
+Beyond the thesis, `vision_object_isolation` is `object_isolation` (its scene, rewards, success and
+failure exactly) observed through the same camera instead of the cubes' positions: the robot part and
+a 64 x 64 rgb + depth image (4 channels). Depth alone would not tell the green target from the five
+yellow distractors of the same size, and the per-cube segmentation masks would hand the policy the
+cubes' identities as 6 more channels; colour is what the thesis's camera gives for that.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import jax.numpy as jnp
 from mjx_envs.registry import register
 from mjx_envs.tasks import common
 from mjx_envs.tasks.extraction import ExtractionConfig, ExtractionTask, GraspExtraction, extraction_terms
+from mjx_envs.tasks.isolation import IsolationConfig, ObjectIsolation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,3 +64,13 @@ class VisionExtractionAny(ExtractionTask):
     success = ~common.in_zone(cube[:2], info["zone_center"][:2], self.config.zone_radius)
     terms["task_complete"] = success.astype(jnp.float32)
     return terms, {"success": success, "grasped": is_grasped}, info
+
+
+@dataclasses.dataclass(frozen=True)
+class VisionIsolationConfig(IsolationConfig):
+  obs_mode: str = "vision"
+  image_channels: tuple[str, ...] = ("rgb", "depth")
+  """The target is told from the distractors by its colour (module docstring)."""
+
+
+register("vision_object_isolation", VisionIsolationConfig)(ObjectIsolation)
