@@ -30,10 +30,11 @@ column j) is the ray through (j + 0.5, i + 0.5) with row 0 at the top, as in an 
 principal point (W / 2, H / 2)); `camera_points` gives points in the OpenCV optical frame (x right,
 y down, z forward = depth) and `unproject` in the world frame.
 
-Why ray casting and not a rasteriser: MJX's own renderer (`mjx.render`) is MuJoCo Warp's, which
-needs the Warp implementation of the whole physics (`impl='warp'`) and a render context of a fixed
-number of worlds that cannot be vmapped, so it fits neither our vmapped `BatchedEnv` nor nested
-sweeps, and it is not installed here; `mjx.ray` casts one ray against every geom but has no
+Why our own ray caster: MJX's renderer (`mjx.render`, shipped with MuJoCo 4.1.0's MJX) is MuJoCo
+Warp's, which needs the Warp implementation of the whole physics (`impl='warp'`), a camera in the
+model and a render context made on the host for a fixed number of worlds, so it fits neither the
+other backends nor a `BatchedEnv` whose size a sweep sets; benchmarks/render_throughput.py times it
+beside this one on the same scene (its `warp` rows). `mjx.ray` casts one ray against every geom but has no
 cylinders (the zone marker and the robot base are cylinders) and no normals. The scene's ~16
 primitives make brute force (every ray against every geom) cheap: one fused elementwise program of
 [pixels x geoms], with the shared camera origin moved into each geom's frame once.
