@@ -264,6 +264,56 @@ def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:
   return group
 
 
+RESET_JITTER = (0.005, 5.0)  # [m], [deg]: the default of `jitter`, a hand's placement
+
+
+def jitter(scene: ClutterScene, qpos, rng: np.random.Generator, position: float = RESET_JITTER[0],
+           yaw_deg: float = RESET_JITTER[1], iterations: int = 100) -> np.ndarray:
+  """qpos with every object put down again as by an experimenter's hand: moved in x and y by
+  uniform +-`position` [m] and turned about the vertical by uniform +-`yaw_deg` [deg] (about its
+  centre), drawn from `rng`. Objects thereby pressed into one another or into a wall are then
+  moved apart in x-y along the contact's normal (each of two objects by half the penetration, an
+  object against a wall by all of it) until none penetrates by more than 0.1 mm: touching objects
+  stay touching or come a few mm apart. Returns the new qpos (the objects' rest follows in
+  `Executor.reset`)."""
+  if position < 0 or yaw_deg < 0:
+    raise ValueError(f"jitter's position and yaw_deg must be >= 0, got {position}, {yaw_deg}")
+  q = np.array(qpos, float)
+  for adr in scene.object_qpos:
+    q[adr:adr + 2] += rng.uniform(-position, position, 2)
+    half = np.deg2rad(rng.uniform(-yaw_deg, yaw_deg)) / 2
+    turned = np.zeros(4)
+    mujoco.mju_mulQuat(turned, np.array([np.cos(half), 0.0, 0.0, np.sin(half)]), q[adr + 3:adr + 7])
+    q[adr + 3:adr + 7] = turned
+  model, data = scene.model, mujoco.MjData(scene.model)
+  index = {int(g): i for i, g in enumerate(scene.object_geoms)}
+  walls = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"wall{j}")
+           for j in range(len(scene.walls))}
+  for _ in range(iterations):
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    moved = False
+    for c in data.contact[:data.ncon]:
+      a, b = index.get(int(c.geom1)), index.get(int(c.geom2))
+      if c.dist > -1e-4 or (a is None and b is None):
+        continue
+      if (a is None and c.geom1 not in walls) or (b is None and c.geom2 not in walls):
+        continue  # the table or the robot
+      normal = np.array(c.frame[:2])  # from geom1 toward geom2
+      if np.linalg.norm(normal) < 0.5:
+        continue  # one on top of the other: not a placement's doing
+      normal = normal / np.linalg.norm(normal)
+      share = 0.5 if a is not None and b is not None else 1.0
+      for i, sign in ((a, -1.0), (b, 1.0)):
+        if i is not None:
+          adr = scene.object_qpos[i]
+          q[adr:adr + 2] += sign * share * (-c.dist + 2e-5) * normal
+      moved = True
+    if not moved:
+      break
+  return q
+
+
 def left_corridor(positions: np.ndarray) -> np.ndarray:
   """[n] bool: which of the paper scene's objects, at `positions` [n, 3] (body centres), have left
   its corridor: past the open front, or out over a side or back wall.
