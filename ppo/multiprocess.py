@@ -269,8 +269,8 @@ def config_record(prepared: sweep_lib.PreparedSweep, run_config: dict[str, Any])
   """The merged folder's config.json: a one-process sweep's, its `devices` record naming the split."""
   record = sweep_lib._config_record(dataclasses.replace(prepared, run_config=run_config))
   record["devices"] = {"platform": prepared.layout.mesh.devices.flat[0].platform, "count": jax.process_count(),
-                       "processes": jax.process_count(), "padded_runs": len(prepared.grid.configs) * len(prepared.grid.seeds),
-                       "split": "processes"}
+                       "processes": jax.process_count(),
+                       "padded_runs": len(prepared.grid.configs) * len(prepared.grid.seeds), "split": "processes"}
   return record
 
 

@@ -32,8 +32,9 @@ class Launch:
   distributed: bool = False
   """Call jax.distributed.initialize() first: every host runs the same command, the runs are split over
   the devices of all of them, and process 0 writes the files. On backend warp, start one process per GPU:
-  each trains its share of the runs in --out/processes/<k>, and process 0 merges them (ppo.multiprocess). SLURM, Open MPI and Cloud TPU are detected;
-  elsewhere give the three flags below (the address also from JAX_COORDINATOR_ADDRESS)."""
+  each trains its share of the runs in --out/processes/<k>, and process 0 merges them (ppo.multiprocess).
+  SLURM, Open MPI and Cloud TPU are detected; elsewhere give the three flags below (the address also from
+  JAX_COORDINATOR_ADDRESS)."""
   coordinator_address: str | None = None
   """host:port of process 0, reachable from every host."""
   num_processes: int | None = None
