@@ -52,7 +52,7 @@ from clutter import actions as act
 from clutter import report
 from clutter import features as ft
 from clutter import scene as sc
-from clutter.perception import World, object_ari
+from clutter.perception import KINECT_V1, World, object_ari
 from clutter.primitives import Grasp
 import atomicio
 from atomicio import lock, write_json, write_npz
@@ -89,6 +89,27 @@ class Config:
   cv_rule: str = "min"
   """How the bandwidth search picks: "min" (the paper) or "one_se" (the largest bandwidth within
   one standard error of the least; `kernel_rl.loso_bandwidth_search`)."""
+  cv_target: str = "empirical"
+  """The model learner's bandwidth-search target: "empirical" (§7 as printed: the Bellman error
+  under the executed policy) or "optimal" (the project's variant: the Bellman optimality error;
+  `kernel_rl.loso_bellman_error`). Value regression has no model and always uses "empirical"."""
+  retune_every: int = 1
+  """Re-tune the bandwidths (§7's search) after every this many steps; 0: never (the bandwidths
+  stay `eps`)."""
+  eps: tuple[float, float] | None = None
+  """Fixed bandwidths (eps_grasp, eps_push) shared by both learners, with the search turned off;
+  None: start at (0, 0) and learn them by §7's search every `retune_every` steps."""
+  depth_noise: bool = True
+  """The depth camera is a Kinect v1 (`perception.KINECT_V1`: axial noise 1.7 mm and disparity
+  quantisation 2.3 mm at the table, then a bilateral filter); False: the noise-free ray cast."""
+  reset_jitter: tuple[float, float] = sc.RESET_JITTER
+  """[m], [deg]: at every reset of the fixed scenes (paper, corridor, packed) each object's pose is
+  moved by uniform +-this much in x and y and turned by +-this much about the vertical, drawn from
+  (repetition, step) (`scene.jitter`); (0, 0): the same layout at every reset."""
+  abandon_blocked: bool = True
+  """A grasp whose guarded descent meets an obstacle stops there and lifts away without moving it
+  (`primitives.Executor`); False: the grasp before issue #36, whose fast descent kicked what it
+  landed on."""
 
   def __post_init__(self):
     for name in ("steps", "repetitions", "pile_objects"):
@@ -107,6 +128,32 @@ class Config:
       raise ValueError(f"gamma must lie in [0, 1), got {self.gamma}")
     if self.cv_rule not in kr.RULES:
       raise ValueError(f"cv_rule must be one of {list(kr.RULES)}, got {self.cv_rule!r}")
+    if self.cv_target not in kr.TARGETS:
+      raise ValueError(f"cv_target must be one of {list(kr.TARGETS)}, got {self.cv_target!r}")
+    if not isinstance(self.retune_every, int) or isinstance(self.retune_every, bool) \
+        or self.retune_every < 0:
+      raise ValueError(f"retune_every must be an integer >= 0, got {self.retune_every!r}")
+    if self.eps is not None and (len(self.eps) != 2 or not all(
+        np.isfinite(e) and e >= 0 for e in self.eps)):
+      raise ValueError(f"eps must be two finite bandwidths >= 0 (eps_grasp, eps_push) or None, "
+                       f"got {self.eps!r}")
+    if len(self.reset_jitter) != 2 or not all(np.isfinite(v) and v >= 0 for v in self.reset_jitter):
+      raise ValueError(f"reset_jitter must be two finite values >= 0 ([m], [deg]), got "
+                       f"{self.reset_jitter!r}")
+
+  def learner_settings(self, learner: str) -> dict:
+    """The `kernel_rl.KernelRLAgent` settings of `learner` in this experiment."""
+    fixed = self.eps is not None
+    return dict(cv_rule=self.cv_rule,
+                cv_target=self.cv_target if learner == "model" else "empirical",
+                retune_every=0 if fixed else self.retune_every,
+                eps=tuple(self.eps) if fixed else (0.0, 0.0))
+
+
+# The world and learner of the runs before issue #36; a run's record that lacks these settings was
+# run with them.
+BEFORE_36 = dict(cv_target="optimal", depth_noise=False, reset_jitter=(0.0, 0.0),
+                 abandon_blocked=False)
 
 
 # cold: the step was the first of its process, so its decision_s includes the compilations.
@@ -133,18 +180,22 @@ class _Setting:
   def __init__(self, cfg: Config, rep: int):
     self.cfg, self.rep = cfg, rep
     self.min_height = sc.MIN_OBJECT_HEIGHT if cfg.scene in CORRIDORS else act.MIN_HEIGHT
+    world = lambda scene: World(scene, noise=KINECT_V1 if cfg.depth_noise else None,
+                                abandon_blocked=cfg.abandon_blocked)
     if cfg.scene == "paper":
-      self.world = World()
+      self.world = world(sc.paper_scene())
     elif cfg.scene == "corridor":
-      self.world = World(sc.random_corridor(np.random.default_rng([7, rep])))
+      self.world = world(sc.random_corridor(np.random.default_rng([7, rep])))
     elif cfg.scene == "packed":
-      self.world = World(sc.random_packed(np.random.default_rng([7, rep]), PILE_CENTER))
+      self.world = world(sc.random_packed(np.random.default_rng([7, rep]), PILE_CENTER))
     else:
       rng = np.random.default_rng([7, rep])
       scene, qpos = sc.random_pile(rng, cfg.pile_objects, center=PILE_CENTER, spread=PILE_SPREAD,
                                    size_range=cfg.pile_sizes)
-      self.world = World(scene)
+      self.world = world(scene)
       self._pile_up(qpos, rng)
+    if cfg.scene in FIXED:
+      self._lay_out(-1)
 
   def _left_objects(self) -> np.ndarray:
     """[n] bool: the objects on the table that have left the scene's area."""
@@ -187,10 +238,21 @@ class _Setting:
       self.reset(t)
     return cleared, left
 
+  def _lay_out(self, t: int) -> None:
+    """The fixed scene's layout after step t (-1: the first), jittered by the experimenter's hand
+    (`Config.reset_jitter`) with a generator of (repetition, t)."""
+    position, yaw = self.cfg.reset_jitter
+    if position == 0 and yaw == 0:
+      self.world.exec.reset()
+      return
+    scene = self.world.scene
+    self.world.exec.reset(sc.jitter(scene, scene.initial_qpos(),
+                                    np.random.default_rng([10, self.rep, t + 1]), position, yaw))
+
   def reset(self, t: int) -> None:
     """The experimenter sets the scene up again after step t."""
     if self.cfg.scene in FIXED:
-      self.world.exec.reset()
+      self._lay_out(t)
     else:
       rng = np.random.default_rng([8, self.rep, t])
       self._pile_up(sc.redrop(self.world.scene, rng, PILE_CENTER, PILE_SPREAD), rng)
@@ -309,14 +371,17 @@ def _load_agent(path: str, advice: str, learner: str, rep: int, cfg: Config) -> 
     # Capacity for the whole run: its programs compile once, before the first decision.
     return kr.KernelRLAgent(feature_dim=ft.FEATURE_DIM, num_candidates=act.NUM_CANDIDATES,
                             learner=learner, gamma=cfg.gamma, seed=rep,
-                            initial_capacity=cfg.steps + 1, cv_rule=cfg.cv_rule)
+                            initial_capacity=cfg.steps + 1, **cfg.learner_settings(learner))
   try:
     with atomicio.reading(path, "a kernel_rl agent", advice):
       agent = kr.KernelRLAgent.load(path, keep_saving=False)
   except atomicio.CorruptFileError as e:  # kernel_rl's own advice does not know the experiment
     raise atomicio.CorruptFileError(str(e) if advice in str(e) else f"{e} {advice}") from None
+  settings = cfg.learner_settings(learner)
   for name, want in (("learner", learner), ("seed", rep), ("initial_capacity", cfg.steps + 1),
-                     ("gamma", cfg.gamma), ("cv_rule", cfg.cv_rule)):
+                     ("gamma", cfg.gamma), ("cv_rule", settings["cv_rule"]),
+                     ("cv_target", settings["cv_target"]),
+                     ("retune_every", settings["retune_every"])):
     if agent.config[name] != want:
       raise ValueError(f"{path} was run with {name} = {agent.config[name]!r}, not {want!r}: "
                        f"resume it with the same setting or choose another --out")
@@ -363,13 +428,19 @@ def push_need(cfg: Config, rep: int, key) -> dict:
   object left the scene's area; descended: its guarded descent reached the pushing height
   (`Executor.push_descended`; if not, the push was abandoned, after what the fingers landed on may
   have moved); moved: how far [m] it moved the object it moved most; grasps: the successes after
-  it, empty if it left)).
+  it, empty if it left), after_failed=[one per failed grasp of the start] dicts (blocked: its
+  descent was blocked and it was abandoned, `Executor.grasp_blocked`; moved, left as a push's;
+  grasps: the successes of every candidate grasp of the state it leaves, empty if it left): a
+  scene built to need a push needs one only if a failed grasp frees no grasp either (grasps are
+  terminal: no learner can credit a failed grasp for the grasp after it)).
   """
   setting = _Setting(cfg, rep)
   ex = setting.world.exec
   rng = np.random.default_rng([9, rep])
 
-  def all_grasps(k):
+  def all_grasps(k, record=None):
+    """Successes of every candidate grasp from the current state, and its pushes; `record` gets
+    (grasp, state after it) of each failed grasp."""
     grid, _, _, seg = setting.world.observe(jax.random.fold_in(key, k))
     actions, _, _ = act.candidates(grid, seg, rng, num_candidates=1 << 20,
                                    min_height=setting.min_height)
@@ -377,12 +448,21 @@ def push_need(cfg: Config, rep: int, key) -> dict:
     for a in actions:
       if isinstance(a, Grasp):
         ex.set_state(start)
+        before, on_table = ex.object_positions(), ex.on_table()
         successes.append(float(ex.grasp(a)))
+        if record is not None and not successes[-1]:
+          record.append(dict(blocked=bool(ex.grasp_blocked), moved=_moved(ex, before, on_table),
+                             left=setting.left(), state=ex.state()))
     ex.set_state(start)
     return successes, [a for a in actions if not isinstance(a, Grasp)]
 
   start = ex.state()
-  grasps, pushes = all_grasps(0)
+  failed = []
+  grasps, pushes = all_grasps(0, failed)
+  after_failed = []
+  for i, f in enumerate(failed):
+    ex.set_state(f.pop("state"))
+    after_failed.append(dict(f, grasps=[] if f["left"] else all_grasps(1000 + i)[0]))
   after = []
   for i, a in enumerate(pushes):
     ex.set_state(start)
@@ -394,7 +474,7 @@ def push_need(cfg: Config, rep: int, key) -> dict:
                       descended=bool(ex.push_descended), moved=moved,
                       grasps=[] if left else all_grasps(i + 1)[0]))
   ex.set_state(start)
-  return dict(grasps=grasps, pushes=after)
+  return dict(grasps=grasps, pushes=after, after_failed=after_failed)
 
 
 CONFIG_NAME = "config.json"
@@ -430,7 +510,8 @@ def config_record(cfg: Config) -> dict:
 
 def _check_config(cfg: Config, out: str, resume: bool) -> None:
   """Writes `out/config.json`, or checks that the run it records is `cfg`'s (a setting the record
-  lacks, added to `Config` since, counts as its default)."""
+  lacks, added to `Config` since, counts as its default, or as `BEFORE_36`'s value for the world
+  and learner settings of issue #36)."""
   path = os.path.join(out, CONFIG_NAME)
   held = os.path.exists(path) or any(f.endswith(".npz") for f in os.listdir(out))
   if held and not resume:
@@ -448,7 +529,7 @@ def _check_config(cfg: Config, out: str, resume: bool) -> None:
     stored = json.load(f)
     if not isinstance(stored, dict):
       raise TypeError(f"it holds a {type(stored).__name__}, not a record of settings")
-  defaults = config_record(Config())
+  defaults = config_record(Config(**BEFORE_36))
   changed = [f"{name} = {stored.get(name, defaults.get(name))!r}, not {record.get(name)!r}"
              for name in sorted(set(stored) | set(record))
              if stored.get(name, defaults.get(name)) != record.get(name)]

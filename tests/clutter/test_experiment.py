@@ -33,8 +33,9 @@ def test_a_scene_with_nothing_eligible_is_reset(rng):
   cleared, left = setting.after_action(7, stuck=True)
   assert (cleared, left) == (False, True)
   assert not world.exec.removed.any()
+  # at the layout, jittered by at most 5 mm and 5 degrees (`Config.reset_jitter`) and pushed apart
   np.testing.assert_allclose(world.exec.object_positions()[:, :2],
-                             np.array([s.pos[:2] for s in world.scene.objects]), atol=5e-3)
+                             np.array([s.pos[:2] for s in world.scene.objects]), atol=1.2e-2)
 
 
 def test_push_need_of_the_paper_scene_is_a_push_along_the_corridor(rng):

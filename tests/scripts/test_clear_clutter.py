@@ -144,7 +144,11 @@ def _copy(reference, tmp_path):
 @pytest.mark.parametrize("field, value", [("scene", "corridor"), ("scene", "pile"),
                                           ("steps", 6), ("repetitions", 3),
                                           ("learners", ("model",)), ("gamma", 0.6),
-                                          ("cv_rule", "one_se"), ("pile_objects", 5)])
+                                          ("cv_rule", "one_se"), ("pile_objects", 5),
+                                          ("cv_target", "optimal"), ("retune_every", 0),
+                                          ("eps", (0.1, 0.02)), ("depth_noise", False),
+                                          ("reset_jitter", (0.0, 0.0)),
+                                          ("abandon_blocked", False)])
 def test_resume_with_another_setting_is_refused_naming_it(reference, tmp_path, field, value):
   """Issue 35 item 3: a resume with another value of any setting is refused before anything runs,
   naming the setting and both values (paper -> corridor continued silently; paper -> pile raised
@@ -176,6 +180,24 @@ def test_a_setting_the_record_lacks_counts_as_its_default(reference, tmp_path):
     ex.run(dataclasses.replace(CFG, pile_objects=7), str(out), resume=True)
   summary = ex.run(CFG, str(out), resume=True)  # all done: the summary again
   assert summary["scene"] == "paper" and summary["model"]["repetitions"] == 2
+
+
+def test_a_record_without_issue_36s_settings_was_run_in_the_world_before_it(reference, tmp_path):
+  """A config.json written before the sensor noise, the jittered reset, the abandoned grasp and
+  the paper's target were settings: that run had none of them (`experiment.BEFORE_36`), and a
+  resume with today's defaults is refused naming each."""
+  out = _copy(reference, tmp_path)
+  with open(out / "config.json") as f:
+    record = json.load(f)
+  for name in ex.BEFORE_36:
+    del record[name]
+  with open(out / "config.json", "w") as f:
+    json.dump(record, f)
+  with pytest.raises(ValueError) as e:
+    ex.run(CFG, str(out), resume=True)
+  before = ex.config_record(ex.Config(**ex.BEFORE_36))
+  for name in ex.BEFORE_36:
+    assert f"{name} = {before[name]!r}, not {ex.config_record(CFG)[name]!r}" in str(e.value)
 
 
 def test_a_run_without_its_settings_is_refused(reference, tmp_path):
@@ -270,7 +292,11 @@ def test_one_step_run_writes_its_summary(tmp_path):
                                           (["--repetitions", "0"], "repetitions"),
                                           (["--learners", "cover_tree"], "learners"),
                                           (["--gamma", "1.0"], "gamma"),
-                                          (["--cv-rule", "1se"], "cv_rule")])
+                                          (["--cv-rule", "1se"], "cv_rule"),
+                                          (["--cv-target", "bellman"], "cv_target"),
+                                          (["--retune-every", "-1"], "retune_every"),
+                                          (["--eps", "0.1", "-0.2"], "eps"),
+                                          (["--reset-jitter", "0.005", "-1"], "reset_jitter")])
 def test_bad_settings_are_refused_naming_the_field(tmp_path, flags, field):
   proc = subprocess.run([sys.executable, SCRIPT, *flags, "--out", str(tmp_path / "out")],
                         env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,

@@ -25,7 +25,13 @@ def _random_run(rng):
     pushes.append(dict(point=[0.5, 0.0, 0.06], angle=0.0, left=left,
                        descended=bool(rng.random() < 0.4), moved=float(rng.random() * 0.1),
                        grasps=[] if left else list(rng.integers(0, 2, rng.integers(0, 5)))))
-  return dict(grasps=[float(g) for g in grasps], pushes=pushes)
+  failed = []
+  for _ in range(rng.integers(0, 5)):
+    left = bool(rng.random() < 0.2)
+    failed.append(dict(blocked=bool(rng.random() < 0.7), moved=float(rng.random() * 0.01),
+                       left=left, grasps=[] if left else [float(g) for g in
+                                                           rng.integers(0, 2, rng.integers(0, 5))]))
+  return dict(grasps=[float(g) for g in grasps], pushes=pushes, after_failed=failed)
 
 
 def test_summary_counts_the_starts_that_need_a_push(rng):
@@ -49,6 +55,25 @@ def test_summary_counts_the_starts_that_need_a_push(rng):
   assert (summary["freeing"], summary["freeing_descended"]) == (freeing, freeing_descended)
   assert summary["pushes_descended"] == sum(p["descended"] for r in runs for p in r["pushes"])
   np.testing.assert_allclose(summary["best_after_push"], np.mean(best))
+
+
+def test_summary_counts_what_failed_grasps_move_and_free(rng):
+  """Issue #36: per start, the failed grasps, those that moved an object by more than 5 mm, and
+  the grasps after them that succeed, counted here by a loop over the runs."""
+  runs = [_random_run(rng) for _ in range(int(rng.integers(5, 30)))]
+  summary = push_need.summarize(runs)
+  failed = [f for r in runs for f in r["after_failed"]]
+  assert summary["failed_grasps"] == len(failed)
+  assert summary["failed_blocked"] == sum(1 for f in failed if f["blocked"])
+  assert summary["failed_moved"] == sum(1 for f in failed if f["moved"] > 0.005)
+  assert summary["blocked_moved"] == sum(1 for f in failed if f["blocked"] and f["moved"] > 0.005)
+  tries = [g for f in failed if not f["left"] for g in f["grasps"]]
+  assert summary["after_failed_tries"] == len(tries)
+  assert summary["after_failed_successes"] == sum(tries)
+  np.testing.assert_allclose(summary["after_failed_success"],
+                             sum(tries) / len(tries) if tries else 0.0)
+  assert summary["grasp_after_failed"] == sum(
+      1 for r in runs if any(sum(f["grasps"]) > 0 for f in r["after_failed"] if not f["left"]))
 
 
 def test_the_experiment_settings_are_clear_clutters(rng):
