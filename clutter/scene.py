@@ -265,49 +265,67 @@ def wall_groups(scene: ClutterScene, tol: float = 1e-3) -> np.ndarray:
 
 
 RESET_JITTER = (0.005, 5.0)  # [m], [deg]: the default of `jitter`, a hand's placement
+# [m] `jitter` keeps an object this far from a wall: a gap narrower than two of the camera's 5 mm
+# pixels merges the object with the wall in the segmentation (with the Kinect's noise, a corridor
+# start jittered to 2-5 mm of a side wall had no eligible object), and the corridor's side gaps
+# (SIDE_GAP, 12 mm) are the fingers' and the camera's margin, not the hand's.
+WALL_CLEARANCE = 0.01
 
 
 def jitter(scene: ClutterScene, qpos, rng: np.random.Generator, position: float = RESET_JITTER[0],
            yaw_deg: float = RESET_JITTER[1], iterations: int = 100) -> np.ndarray:
   """qpos with every object put down again as by an experimenter's hand: moved in x and y by
   uniform +-`position` [m] and turned about the vertical by uniform +-`yaw_deg` [deg] (about its
-  centre), drawn from `rng`. Objects thereby pressed into one another or into a wall are then
-  moved apart in x-y along the contact's normal (each of two objects by half the penetration, an
-  object against a wall by all of it) until none penetrates by more than 0.1 mm: touching objects
-  stay touching or come a few mm apart. Returns the new qpos (the objects' rest follows in
-  `Executor.reset`)."""
+  centre), drawn from `rng`. Objects thereby pressed into one another are then moved apart in x-y
+  along the contact's normal (each by half the penetration) until none penetrates by more than
+  0.1 mm: touching objects stay touching or come a few mm apart; an object that came nearer than
+  `WALL_CLEARANCE` to a wall (or no nearer than it was, if it started nearer) is moved away from it
+  by the difference. Returns the new qpos (the objects' rest follows in `Executor.reset`)."""
   if position < 0 or yaw_deg < 0:
     raise ValueError(f"jitter's position and yaw_deg must be >= 0, got {position}, {yaw_deg}")
   q = np.array(qpos, float)
+  model, data = scene.model, mujoco.MjData(scene.model)
+  walls = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"wall{j}")
+           for j in range(len(scene.walls))]
+  fromto = np.zeros(6)
+
+  def wall_gaps(qpos):
+    data.qpos[:] = qpos
+    mujoco.mj_forward(model, data)
+    return np.array([[mujoco.mj_geomDistance(model, data, int(g), w, 0.05, fromto) for w in walls]
+                     for g in scene.object_geoms]).reshape(len(scene.object_geoms), len(walls))
+
+  clearance = np.minimum(wall_gaps(q), WALL_CLEARANCE)
   for adr in scene.object_qpos:
     q[adr:adr + 2] += rng.uniform(-position, position, 2)
     half = np.deg2rad(rng.uniform(-yaw_deg, yaw_deg)) / 2
     turned = np.zeros(4)
     mujoco.mju_mulQuat(turned, np.array([np.cos(half), 0.0, 0.0, np.sin(half)]), q[adr + 3:adr + 7])
     q[adr + 3:adr + 7] = turned
-  model, data = scene.model, mujoco.MjData(scene.model)
   index = {int(g): i for i, g in enumerate(scene.object_geoms)}
-  walls = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"wall{j}")
-           for j in range(len(scene.walls))}
   for _ in range(iterations):
+    moved = False
+    gaps = wall_gaps(q)
+    for i, w in zip(*np.nonzero(gaps < clearance - 1e-4)):
+      mujoco.mj_geomDistance(model, data, int(scene.object_geoms[i]), walls[w], 0.05, fromto)
+      away = fromto[:2] - fromto[3:5]  # from the wall's nearest point toward the object's
+      if np.linalg.norm(away) > 1e-9:
+        adr = scene.object_qpos[i]
+        q[adr:adr + 2] += (clearance[i, w] - gaps[i, w] + 2e-5) * away / np.linalg.norm(away)
+        moved = True
     data.qpos[:] = q
     mujoco.mj_forward(model, data)
-    moved = False
     for c in data.contact[:data.ncon]:
       a, b = index.get(int(c.geom1)), index.get(int(c.geom2))
-      if c.dist > -1e-4 or (a is None and b is None):
-        continue
-      if (a is None and c.geom1 not in walls) or (b is None and c.geom2 not in walls):
-        continue  # the table or the robot
+      if c.dist > -1e-4 or a is None or b is None:
+        continue  # only two objects pressed together (walls are kept clear above)
       normal = np.array(c.frame[:2])  # from geom1 toward geom2
       if np.linalg.norm(normal) < 0.5:
         continue  # one on top of the other: not a placement's doing
       normal = normal / np.linalg.norm(normal)
-      share = 0.5 if a is not None and b is not None else 1.0
       for i, sign in ((a, -1.0), (b, 1.0)):
-        if i is not None:
-          adr = scene.object_qpos[i]
-          q[adr:adr + 2] += sign * share * (-c.dist + 2e-5) * normal
+        adr = scene.object_qpos[i]
+        q[adr:adr + 2] += sign * 0.5 * (-c.dist + 2e-5) * normal
       moved = True
     if not moved:
       break

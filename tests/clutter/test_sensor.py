@@ -141,8 +141,9 @@ def test_jitter_moves_each_object_within_its_bounds_and_is_seeded(rng):
 
 
 def test_jittered_touching_objects_do_not_penetrate(rng):
-  """A corridor's touching row, jittered: no object penetrates another or a wall by more than
-  0.1 mm, and none is moved more than the jitter and the penetrations it caused (2 cm)."""
+  """A corridor's touching row, jittered: no object penetrates another by more than 0.1 mm or
+  comes nearer a wall than `WALL_CLEARANCE` (the segmentation merges what is nearer), and none is
+  moved more than the jitter and the moves apart it caused (2 cm)."""
   scene = sc.random_corridor(np.random.default_rng(int(rng.integers(1 << 30))))
   q0 = scene.initial_qpos()
   q = sc.jitter(scene, q0, np.random.default_rng(int(rng.integers(1 << 30))))
@@ -156,3 +157,9 @@ def test_jittered_touching_objects_do_not_penetrate(rng):
       assert c.dist > -1.5e-4, (c.geom1, c.geom2, c.dist)
   for adr in scene.object_qpos:
     assert np.linalg.norm(q[adr:adr + 2] - q0[adr:adr + 2]) < 0.02
+  fromto = np.zeros(6)
+  for g in scene.object_geoms:
+    for j in range(len(scene.walls)):
+      gap = mujoco.mj_geomDistance(scene.model, data, int(g), scene.model.geom(f"wall{j}").id,
+                                   0.05, fromto)
+      assert gap > sc.WALL_CLEARANCE - 2e-4, (g, j, gap)
