@@ -5,6 +5,13 @@ a process killed mid-run resumes with --resume to the same result.
 Each process is a subprocess joined by jax.distributed through a local coordinator; this process computes
 the one-process reference. 3 configurations x 2 seeds = 6 runs, so the shares [0, 1, 2] and [3, 4, 5]
 cut a configuration's seeds apart (run r = c * S + s): each run's key must be its own, not its share's.
+
+Runs are compared within float32 rounding, not bit for bit, for the reason ppo/sharding.py gives: a share
+vmaps 3 runs where the one-process sweep vmaps 6, and XLA compiles another batch size into other (equally
+valid) instruction sequences. Measured (jax 0.10.2, CPU): after 2 updates the losses differed by <= 2.4e-7
+and summary.json was equal; the envs' physics
+state after the contacts of 16 steps by up to 2.5e-4 (1 of 912 values of one leaf, hence STATE_TOL). Each test takes about 10 minutes on a loaded 2-core
+host, nearly all of it compiling (warp kernels and the XLA programs; the warp kernel cache is reused).
 """
 
 import dataclasses
@@ -33,6 +40,8 @@ ARGS = ["--task", "reach_random_cube", "--ent-coefs", "0", "0.01", "0.03", "--se
         "--total-steps", str(2 * 4 * 8), "--updates-per-chunk", "1", "--eval-episodes", "3",
         "--task-options", '{"backend": "warp", "episode_length": 4}']
 TIMEOUT = 900
+RTOL, ATOL = 1e-5, 1e-5
+STATE_TOL = 1e-3  # the envs' physics state amplifies the rounding: measured 2.5e-4 on 1 of 912 values
 
 
 @pytest.fixture(scope="module")
@@ -99,23 +108,34 @@ def _finish(procs: list[subprocess.Popen]) -> list[str]:
 
 
 def _assert_same_runs(out: pathlib.Path, reference: pathlib.Path) -> None:
-  """Every metric, state array and summary entry of `out` equals the one-process sweep's, bit for bit."""
+  """Every metric, state array and summary entry of `out` equals the one-process sweep's within float32
+  rounding (integers and records exactly)."""
   for name, skip in (("metrics.npz", ("charts/sps",)), ("checkpoint.npz", ("metrics/charts/sps",))):
     with np.load(out / name) as got, np.load(reference / name) as want:
       assert sorted(got.files) == sorted(want.files), name
       for key in want.files:
         if key not in skip:
-          np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
+          if want[key].dtype.kind in "USiub":  # run records, seeds, labels, step counts: exactly
+            np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
+          else:
+            tol = STATE_TOL if key.startswith("state/") else RTOL
+            np.testing.assert_allclose(got[key], want[key], rtol=tol, atol=tol, err_msg=f"{name} {key}")
   got, want = (json.loads((d / "summary.json").read_text()) for d in (out, reference))
-  assert got == want
+  assert len(got) == len(want) == 6
+  for g, w in zip(got, want):
+    assert g.keys() == w.keys()
+    for k in w:
+      assert g[k] == pytest.approx(w[k], rel=RTOL, abs=ATOL, nan_ok=True), (k, g, w)
   got, want = (json.loads((d / "config.json").read_text()) for d in (out, reference))
-  for key in ("task_config", "run_hash", "physics", "schedule", "grid", "seeds"):
+  for key in ("task_config", "run_hash", "schedule", "grid", "seeds"):
     assert got[key] == want[key], key
+  # each process's contact buffer is sized for its own 3 runs x 4 envs (the one process's for 6 x 4)
+  assert got["physics"] == {**want["physics"], "max_worlds": 3 * 4}
   assert got["devices"] == {"platform": "cpu", "count": 2, "processes": 2, "padded_runs": 6, "split": "processes"}
   got, want = (ppo.load_policy(d / "best_policy.msgpack") for d in (out, reference))
-  assert got.meta == want.meta
+  assert got.meta.keys() == want.meta.keys() and got.meta["seed"] == want.meta["seed"]
   for a, b in zip(*(jax.tree.leaves(p.params) for p in (got, want))):
-    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(a, b, rtol=RTOL, atol=ATOL)
   assert (out / "curves.png").stat().st_size > 0
   events = lambda d: sorted(p.parent.relative_to(d) for p in (d / "tensorboard").rglob("events*"))
   assert events(out) == events(reference) and len(events(out)) == 6
