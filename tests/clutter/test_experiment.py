@@ -42,7 +42,9 @@ def test_push_need_of_the_paper_scene_is_a_push_along_the_corridor(rng):
   """`push_need` measures what the paper's scene was built for (§8: neither object can be grasped
   until one is pushed): no candidate grasp of the start succeeds; after the box's forward push (which
   rolls the pipe away) a grasp does; no sideways push (into a side wall) frees anything."""
-  cfg = ex.Config(scene="paper")
+  # the noise-free camera: with the Kinect's noise the pipe merged with a side wall in the
+  # segmentation of 2 of 3 starts (issue #36), and the scene's mechanics are what is tested here
+  cfg = ex.Config(scene="paper", depth_noise=False)
   need = ex.push_need(cfg, int(rng.integers(1000)), jax.random.key(int(rng.integers(1 << 30))))
   assert need["grasps"] and not any(need["grasps"])
   on_box = lambda p: abs(p["point"][0] - sc.BOX_CENTER_X) < 0.02
@@ -54,3 +56,6 @@ def test_push_need_of_the_paper_scene_is_a_push_along_the_corridor(rng):
   # reached the pushing height drives its object (the primitive then moves the hand 10 cm).
   assert not any(p["descended"] for p in sideways), need["pushes"]
   assert all(p["moved"] > 0.02 for p in need["pushes"] if p["descended"]), need["pushes"]
+  # no failed grasp frees a grasp or moves an object by 5 mm (the blocked grasp lifts away)
+  assert need["after_failed"] and not any(any(f["grasps"]) for f in need["after_failed"])
+  assert all(f["moved"] < 0.005 for f in need["after_failed"]), need["after_failed"]
