@@ -29,5 +29,7 @@ def test_no_grasp_of_a_random_corridor_succeeds_from_the_start(rng):
   """The property that makes the scene test a learner's credit of a push: every candidate grasp of
   a repetition's first scene fails (measured over all candidates, `push_need`)."""
   rep = int(rng.integers(1000))
-  need = ex.push_need(ex.Config(scene="corridor"), rep, jax.random.key(rep))
+  # the noise-free camera: with the Kinect's noise an object merged with a side wall in the
+  # segmentation of 4 of 10 starts (issue #36); the scene's mechanics are what is tested here
+  need = ex.push_need(ex.Config(scene="corridor", depth_noise=False), rep, jax.random.key(rep))
   assert need["grasps"] and not any(need["grasps"]), need

@@ -48,7 +48,9 @@ def test_a_packed_start_needs_a_push(rng):
 
 def test_a_packed_scene_is_reset_to_its_layout(rng):
   rep = int(rng.integers(1000))
-  setting = ex._Setting(ex.Config(scene="packed"), rep)  # pylint: disable=protected-access
+  # without the experimenter's jitter (`Config.reset_jitter`), which lays it a few mm off each time
+  cfg = ex.Config(scene="packed", reset_jitter=(0.0, 0.0))
+  setting = ex._Setting(cfg, rep)  # pylint: disable=protected-access
   world = setting.world
   start = world.exec.object_positions()
   q = world.exec.data.qpos.copy()
@@ -59,3 +61,21 @@ def test_a_packed_scene_is_reset_to_its_layout(rng):
   assert setting.after_action(0, stuck=False) == (False, True)
   np.testing.assert_allclose(world.exec.object_positions(), start, atol=1e-6)
   assert not setting.left()
+
+
+def test_a_jittered_reset_is_a_function_of_repetition_and_step(rng):
+  """Issue #36: with the default `Config.reset_jitter` each reset lays the row a few mm off its
+  layout, the same for the same (repetition, step) and another for another step."""
+  rep, t = int(rng.integers(1000)), int(rng.integers(100))
+  starts, after = [], []
+  for _ in range(2):
+    setting = ex._Setting(ex.Config(scene="packed"), rep)  # pylint: disable=protected-access
+    starts.append(setting.world.exec.object_positions())
+    setting.reset(t)
+    after.append(setting.world.exec.object_positions())
+  np.testing.assert_array_equal(starts[0], starts[1])
+  np.testing.assert_array_equal(after[0], after[1])
+  layout = np.array([s.pos for s in setting.world.scene.objects])
+  for positions in (starts[0], after[0]):
+    assert np.max(np.abs(positions[:, :2] - layout[:, :2])) < 0.012
+  assert np.max(np.abs(after[0] - starts[0])) > 1e-4
