@@ -13,6 +13,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks import render_throughput  # noqa: E402
 
 
+@pytest.mark.slow
 def test_rows_of_every_device_method_and_warp_sees_our_scene(tmp_path):
   out = tmp_path / "render.json"
   methods = ["ours", "ours-poses-given", "mjx.ray", "mj_multiRay"]

@@ -84,6 +84,7 @@ def test_steps_as_object_isolation_with_the_reference_rewards(envs):
   assert np.all((image[..., 3] > 0) & (image[..., 3] <= c.depth_far))
 
 
+@pytest.mark.slow
 def test_every_cube_is_in_view_and_the_depth_is_mujocos(envs):
   vision = envs[0]
   wide = mjx_envs.make("vision_object_isolation", backend="native", image_size=(48, 48))

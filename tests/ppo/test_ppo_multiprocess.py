@@ -152,6 +152,7 @@ def test_two_processes_equal_one_process(reference, compile_cache, tmp_path):
   _assert_same_runs(tmp_path, reference)
 
 
+@pytest.mark.slow
 def test_a_killed_process_resumes_to_the_same_result(reference, compile_cache, tmp_path):
   """Process 1 killed (SIGKILL) after its first chunk's checkpoint; the same command with --resume on both
   continues every share from its last chunk and merges the uninterrupted result."""
