@@ -526,13 +526,16 @@ def test_every_term_has_a_scale_and_sizes_are_as_documented():
            "extraction_distractors_random": 50, "reach_random_cube": 38, "grasp_random_cube": 38,
            "object_isolation": 50,
            # robot part + a 64 x 64 image of rgb (3), depth (1) and the cube's mask (1)
-           "vision_extraction_any": 32 + 64 * 64 * 5, "vision_extraction_grasp": 32 + 64 * 64 * 5}
+           "vision_extraction_any": 32 + 64 * 64 * 5, "vision_extraction_grasp": 32 + 64 * 64 * 5,
+           # beyond the thesis: object_isolation seen as the robot part + a 64 x 64 rgb + depth image
+           "vision_object_isolation": 32 + 64 * 64 * 4}
   lengths = {"slide_cube_to_target": 30, "remove_from_zone": 40, "grasp_extraction": 50,
              "extraction_grasp_areas_1pair": 60, "extraction_grasp_areas_2pairs": 60,
              "extraction_distractors_a": 80, "extraction_distractors_b": 80,
              "extraction_distractors_random": 80, "reach_random_cube": 60, "grasp_random_cube": 60,
-             "object_isolation": 150, "vision_extraction_any": 50, "vision_extraction_grasp": 50}
-  # Every thesis task: all but the toy `point_reach`.
+             "object_isolation": 150, "vision_extraction_any": 50, "vision_extraction_grasp": 50,
+             "vision_object_isolation": 150}
+  # Every Panda task: all but the toy `point_reach`.
   thesis_tasks = [name for name in mjx_envs.registered() if name != "point_reach"]
   assert sorted(sizes) == thesis_tasks
   for name in thesis_tasks:
